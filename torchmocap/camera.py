@@ -1,0 +1,442 @@
+"""Pinhole cameras with OpenCV's distortion model, and the stereo rig.
+
+Conventions (DESIGN.md §3):
+- Camera frame is OpenCV's: x right, y down, z forward. Units are millimetres and pixels.
+- The world frame is the left camera's frame. ``X_right = R @ X_left + T`` (T in mm).
+- Pixel (u, v) = (column, row), pixel centres at integer coordinates.
+- Distortion coefficients follow OpenCV: (k1, k2, p1, p2[, k3[, k4, k5, k6]]).
+
+Everything is batched over any number of leading dimensions. Projection is differentiable and
+runs in the dtype of the camera (float32 on the hot path, float64 in tests and triangulation).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = [
+    "CalibrationError",
+    "PinholeCamera",
+    "StereoRig",
+    "load_calib",
+    "save_calib",
+    "load_opencv_stereo",
+]
+
+
+class CalibrationError(ValueError):
+    """A calibration file is missing, malformed or physically impossible."""
+
+
+def _pad_distortion(dist: torch.Tensor) -> torch.Tensor:
+    """Pad OpenCV distortion coefficients (4, 5 or 8 of them) to the 8-coefficient model."""
+    out = torch.zeros(8, dtype=dist.dtype, device=dist.device)
+    out[: dist.numel()] = dist.reshape(-1)
+    return out
+
+
+def distort_normalized(xy: torch.Tensor, dist8: torch.Tensor) -> torch.Tensor:
+    """Apply OpenCV's rational + tangential distortion to normalised coordinates.
+
+    Args:
+        xy: ``[..., 2]`` undistorted normalised image coordinates (x/z, y/z).
+        dist8: ``[8]`` coefficients k1, k2, p1, p2, k3, k4, k5, k6.
+    Returns:
+        ``[..., 2]`` distorted normalised coordinates.
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = dist8.unbind(0)
+    x, y = xy[..., 0], xy[..., 1]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    r6 = r4 * r2
+    radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return torch.stack((xd, yd), dim=-1)
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """One calibrated camera.
+
+    Attributes:
+        K: ``[3, 3]`` intrinsic matrix (pixels).
+        dist: ``[8]`` OpenCV distortion coefficients (zero padded).
+        width, height: image size in pixels.
+        R_cam_world: ``[3, 3]`` rotation from world (left camera) to this camera.
+        t_cam_world_mm: ``[3]`` translation, ``X_cam = R_cam_world @ X_world + t_cam_world_mm``.
+    """
+
+    K: torch.Tensor
+    dist: torch.Tensor
+    width: int
+    height: int
+    R_cam_world: torch.Tensor
+    t_cam_world_mm: torch.Tensor
+
+    @staticmethod
+    def create(K, dist, width: int, height: int, R_cam_world=None, t_cam_world_mm=None,
+               dtype: torch.dtype = torch.float64) -> "PinholeCamera":
+        """Build a camera from array-likes; identity pose when R/t are not given."""
+        K = torch.as_tensor(np.asarray(K, dtype=np.float64), dtype=dtype)
+        dist = _pad_distortion(torch.as_tensor(np.asarray(dist, dtype=np.float64), dtype=dtype))
+        R = torch.eye(3, dtype=dtype) if R_cam_world is None else torch.as_tensor(
+            np.asarray(R_cam_world, dtype=np.float64), dtype=dtype)
+        t = torch.zeros(3, dtype=dtype) if t_cam_world_mm is None else torch.as_tensor(
+            np.asarray(t_cam_world_mm, dtype=np.float64), dtype=dtype).reshape(3)
+        return PinholeCamera(K, dist, int(width), int(height), R, t)
+
+    def to(self, device=None, dtype=None) -> "PinholeCamera":
+        f = lambda t: t.to(device=device, dtype=dtype)  # noqa: E731
+        return PinholeCamera(f(self.K), f(self.dist), self.width, self.height,
+                             f(self.R_cam_world), f(self.t_cam_world_mm))
+
+    @property
+    def center_world_mm(self) -> torch.Tensor:
+        """``[3]`` camera centre in the world frame: ``-R^T t``."""
+        return -(self.R_cam_world.T @ self.t_cam_world_mm)
+
+    def world_to_camera(self, X_world: torch.Tensor) -> torch.Tensor:
+        """``[..., 3]`` world points -> ``[..., 3]`` points in this camera's frame (mm)."""
+        return X_world @ self.R_cam_world.T + self.t_cam_world_mm
+
+    def project_with_depth(self, X_world: torch.Tensor, min_depth_mm: float = 1.0):
+        """Project world points to distorted pixels.
+
+        Args:
+            X_world: ``[..., 3]`` points in mm.
+            min_depth_mm: depth used in the division for points at or behind the camera, so
+                the result stays finite; callers mask those points with the returned depth.
+        Returns:
+            ``(uv [..., 2] pixels, z_mm [...])``.
+        """
+        Xc = self.world_to_camera(X_world)
+        z = Xc[..., 2]
+        xy = Xc[..., :2] / z.clamp(min=min_depth_mm).unsqueeze(-1)
+        xy = distort_normalized(xy, self.dist)
+        uv = xy @ self.K[:2, :2].T + self.K[:2, 2]
+        return uv, z
+
+    def project(self, X_world: torch.Tensor) -> torch.Tensor:
+        """``[..., 3]`` world points (mm) -> ``[..., 2]`` distorted pixel coordinates."""
+        return self.project_with_depth(X_world)[0]
+
+    def undistort(self, uv: torch.Tensor, iterations: int = 50) -> torch.Tensor:
+        """Distorted pixels ``[..., 2]`` -> undistorted normalised coordinates ``[..., 2]``.
+
+        Fixed-point iteration as in ``cv2.undistortPoints``, followed by two Newton steps
+        (through autograd-free finite Jacobian) so round trips hold to ~1e-12 in float64.
+        """
+        K_inv = torch.linalg.inv(self.K)
+        ones = torch.ones_like(uv[..., :1])
+        xy_d = (torch.cat((uv, ones), dim=-1) @ K_inv.T)[..., :2]
+        k1, k2, p1, p2, k3, k4, k5, k6 = self.dist.unbind(0)
+        xy = xy_d.clone()
+        for _ in range(iterations):
+            x, y = xy[..., 0], xy[..., 1]
+            r2 = x * x + y * y
+            icdist = (1 + k4 * r2 + k5 * r2 * r2 + k6 * r2 ** 3) / (1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3)
+            dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+            xy = torch.stack(((xy_d[..., 0] - dx) * icdist, (xy_d[..., 1] - dy) * icdist), dim=-1)
+        eps = 1e-7 if xy.dtype == torch.float64 else 1e-3
+        for _ in range(2):  # Newton refinement with a numeric 2x2 Jacobian
+            f0 = distort_normalized(xy, self.dist) - xy_d
+            ex = torch.tensor([eps, 0.0], dtype=xy.dtype, device=xy.device)
+            ey = torch.tensor([0.0, eps], dtype=xy.dtype, device=xy.device)
+            jx = (distort_normalized(xy + ex, self.dist) - xy_d - f0) / eps
+            jy = (distort_normalized(xy + ey, self.dist) - xy_d - f0) / eps
+            a, c = jx[..., 0], jx[..., 1]
+            b, d = jy[..., 0], jy[..., 1]
+            det = a * d - b * c
+            step_x = (d * f0[..., 0] - b * f0[..., 1]) / det
+            step_y = (-c * f0[..., 0] + a * f0[..., 1]) / det
+            xy = xy - torch.stack((step_x, step_y), dim=-1)
+        return xy
+
+    def ray_directions_world(self, uv: torch.Tensor) -> torch.Tensor:
+        """``[..., 2]`` distorted pixels -> ``[..., 3]`` unnormalised ray directions in world."""
+        xy = self.undistort(uv)
+        d_cam = torch.cat((xy, torch.ones_like(xy[..., :1])), dim=-1)
+        return d_cam @ self.R_cam_world  # R^T d for row vectors
+
+
+def _skew(v: torch.Tensor) -> torch.Tensor:
+    z = torch.zeros((), dtype=v.dtype, device=v.device)
+    return torch.stack((torch.stack((z, -v[2], v[1])), torch.stack((v[2], z, -v[0])),
+                        torch.stack((-v[1], v[0], z))))
+
+
+@dataclass(frozen=True)
+class StereoRig:
+    """A calibrated stereo pair; the world frame is the left camera's frame.
+
+    ``cameras`` are (left, right); the camera axis of batched results is the second to last.
+    """
+
+    left: PinholeCamera
+    right: PinholeCamera
+
+    @property
+    def cameras(self) -> tuple[PinholeCamera, PinholeCamera]:
+        return (self.left, self.right)
+
+    @property
+    def R(self) -> torch.Tensor:
+        """``[3, 3]``: X_right = R X_left + T."""
+        return self.right.R_cam_world
+
+    @property
+    def T_mm(self) -> torch.Tensor:
+        """``[3]`` in mm."""
+        return self.right.t_cam_world_mm
+
+    @property
+    def width(self) -> int:
+        return self.left.width
+
+    @property
+    def height(self) -> int:
+        return self.left.height
+
+    @property
+    def baseline_mm(self) -> float:
+        return float(torch.linalg.norm(self.right.center_world_mm))
+
+    @staticmethod
+    def create(K1, D1, K2, D2, R, T_mm, width: int, height: int,
+               dtype: torch.dtype = torch.float64) -> "StereoRig":
+        left = PinholeCamera.create(K1, D1, width, height, dtype=dtype)
+        right = PinholeCamera.create(K2, D2, width, height, R, T_mm, dtype=dtype)
+        return StereoRig(left, right)
+
+    @staticmethod
+    def paper_default(width: int = 320, height: int = 240, baseline_mm: float = 110.0,
+                      dtype: torch.dtype = torch.float64) -> "StereoRig":
+        """The paper's rig: two cameras 110 mm apart, 320 x 240, ~44 degree horizontal view."""
+        f = 390.0 * width / 320.0
+        K = [[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
+        return StereoRig.create(K, [0.0] * 5, K, [0.0] * 5, np.eye(3), [-baseline_mm, 0.0, 0.0],
+                                width, height, dtype=dtype)
+
+    def to(self, device=None, dtype=None) -> "StereoRig":
+        return StereoRig(self.left.to(device, dtype), self.right.to(device, dtype))
+
+    def project_with_depth(self, X_world: torch.Tensor):
+        """``[..., 3]`` -> ``(uv [..., 2, 2], z_mm [..., 2])``; camera axis second to last."""
+        uv_l, z_l = self.left.project_with_depth(X_world)
+        uv_r, z_r = self.right.project_with_depth(X_world)
+        return torch.stack((uv_l, uv_r), dim=-2), torch.stack((z_l, z_r), dim=-1)
+
+    def project(self, X_world: torch.Tensor) -> torch.Tensor:
+        """``[..., 3]`` world points (mm) -> ``[..., 2, 2]`` pixels (camera, uv)."""
+        return self.project_with_depth(X_world)[0]
+
+    def triangulate(self, uv_left: torch.Tensor, uv_right: torch.Tensor) -> torch.Tensor:
+        """Triangulate matched distorted pixels by the midpoint of the two rays.
+
+        Args:
+            uv_left, uv_right: ``[..., 2]`` pixels in the left and right images.
+        Returns:
+            ``[..., 3]`` points in the left camera frame (mm), computed in float64 and returned
+            in the dtype of ``uv_left``.
+        """
+        out_dtype = uv_left.dtype
+        rig = self.to(dtype=torch.float64)
+        d1 = rig.left.ray_directions_world(uv_left.to(torch.float64))
+        d2 = rig.right.ray_directions_world(uv_right.to(torch.float64))
+        c2 = rig.right.center_world_mm.expand_as(d2)
+        # minimise |s d1 - (c2 + t d2)|^2 over s, t: 2x2 normal equations
+        a = (d1 * d1).sum(-1)
+        b = (d1 * d2).sum(-1)
+        c = (d2 * d2).sum(-1)
+        e = (d1 * c2).sum(-1)
+        f = (d2 * c2).sum(-1)
+        det = a * c - b * b
+        s = (c * e - b * f) / det
+        t = (b * e - a * f) / det
+        X = 0.5 * (s.unsqueeze(-1) * d1 + c2 + t.unsqueeze(-1) * d2)
+        return X.to(out_dtype)
+
+    def fundamental_matrix(self) -> torch.Tensor:
+        """``[3, 3]`` F for undistorted pixels: ``p_right^T F p_left = 0``."""
+        E = _skew(self.T_mm) @ self.R
+        return torch.linalg.inv(self.right.K).T @ E @ torch.linalg.inv(self.left.K)
+
+    def epipolar_distance(self, uv_left: torch.Tensor, uv_right: torch.Tensor) -> torch.Tensor:
+        """Symmetric epipolar distance (px) of matched pixels, after undistortion.
+
+        Args:
+            uv_left, uv_right: ``[..., 2]`` distorted pixels (broadcastable).
+        Returns:
+            ``[...]`` mean of the distances of each point to the other's epipolar line.
+        """
+        rig = self.to(dtype=torch.float64)
+        F = rig.fundamental_matrix()
+
+        def undistorted_pixels(cam: PinholeCamera, uv):
+            xy = cam.undistort(uv.to(torch.float64))
+            return torch.cat((xy, torch.ones_like(xy[..., :1])), dim=-1) @ cam.K.T
+
+        pl = undistorted_pixels(rig.left, uv_left)
+        pr = undistorted_pixels(rig.right, uv_right)
+        line_r = pl @ F.T  # epipolar lines in the right image
+        line_l = pr @ F  # epipolar lines in the left image
+        algebraic = (pr * line_r).sum(-1)
+        d_r = algebraic.abs() / torch.linalg.norm(line_r[..., :2], dim=-1)
+        d_l = algebraic.abs() / torch.linalg.norm(line_l[..., :2], dim=-1)
+        return (0.5 * (d_r + d_l)).to(uv_left.dtype)
+
+
+# ---------------------------------------------------------------------------------------------
+# Calibration files (DESIGN.md §5): OpenCV FileStorage YAML.
+
+def _open_storage(path: Path):
+    import cv2
+
+    if not path.is_file():
+        raise CalibrationError(f"{path}: calibration file not found")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except cv2.error as exc:  # malformed YAML
+        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({exc.msg if hasattr(exc, 'msg') else exc})") from None
+    if not fs.isOpened():
+        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file")
+    return fs
+
+
+def _read_matrix(fs, path: Path, key: str, shapes: tuple[tuple[int, int], ...]) -> np.ndarray:
+    node = fs.getNode(key)
+    if node.empty() or node.isNone():
+        raise CalibrationError(f"{path}: missing key '{key}'")
+    if node.isSeq():
+        mat = np.asarray([node.at(i).real() for i in range(node.size())], dtype=np.float64)[None]
+    else:
+        mat = node.mat()
+    if mat is None:
+        if node.isReal() or node.isInt():
+            mat = np.array([[node.real()]])
+        else:
+            raise CalibrationError(f"{path}: key '{key}' is not a matrix")
+    mat = np.asarray(mat, dtype=np.float64)
+    if mat.ndim == 1:
+        mat = mat[None]
+    if mat.shape not in shapes:
+        want = " or ".join(f"{r}x{c}" for r, c in shapes)
+        raise CalibrationError(f"{path}: key '{key}' has shape {mat.shape[0]}x{mat.shape[1]}, expected {want}")
+    if not np.all(np.isfinite(mat)):
+        raise CalibrationError(f"{path}: key '{key}' contains NaN or infinite values")
+    return mat
+
+
+def _read_int(fs, path: Path, key: str) -> int:
+    node = fs.getNode(key)
+    if node.empty() or node.isNone():
+        raise CalibrationError(f"{path}: missing key '{key}'")
+    value = node.real()
+    if not math.isfinite(value) or value <= 0 or value != int(value):
+        raise CalibrationError(f"{path}: key '{key}' must be a positive integer, got {value}")
+    return int(value)
+
+
+_DIST_SHAPES = ((1, 4), (4, 1), (1, 5), (5, 1), (1, 8), (8, 1))
+
+
+def _check_intrinsics(path: Path, key: str, K: np.ndarray) -> None:
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise CalibrationError(f"{path}: key '{key}' has a non-positive focal length "
+                               f"(fx={K[0, 0]}, fy={K[1, 1]})")
+    if abs(K[2, 2] - 1.0) > 1e-9 or abs(K[1, 0]) > 1e-9 or np.abs(K[2, :2]).max() > 1e-9:
+        raise CalibrationError(f"{path}: key '{key}' is not an upper-triangular intrinsic matrix with K[2,2] = 1")
+
+
+def _check_rotation(path: Path, key: str, R: np.ndarray) -> None:
+    det = np.linalg.det(R)
+    if abs(det) < 1e-6:
+        raise CalibrationError(f"{path}: key '{key}' is singular (det = {det:.3g})")
+    if np.abs(R @ R.T - np.eye(3)).max() > 1e-4 or det < 0:
+        raise CalibrationError(f"{path}: key '{key}' is not a rotation matrix (R R^T != I or det != +1)")
+
+
+def load_calib(path, dtype: torch.dtype = torch.float64) -> StereoRig:
+    """Read ``calib.yaml`` (image_width, image_height, K1, D1, K2, D2, R, T in mm).
+
+    Raises:
+        CalibrationError: naming the file and the offending key.
+    """
+    path = Path(path)
+    fs = _open_storage(path)
+    try:
+        width = _read_int(fs, path, "image_width")
+        height = _read_int(fs, path, "image_height")
+        K1 = _read_matrix(fs, path, "K1", ((3, 3),))
+        D1 = _read_matrix(fs, path, "D1", _DIST_SHAPES)
+        K2 = _read_matrix(fs, path, "K2", ((3, 3),))
+        D2 = _read_matrix(fs, path, "D2", _DIST_SHAPES)
+        R = _read_matrix(fs, path, "R", ((3, 3),))
+        T = _read_matrix(fs, path, "T", ((3, 1), (1, 3)))
+    finally:
+        fs.release()
+    _check_intrinsics(path, "K1", K1)
+    _check_intrinsics(path, "K2", K2)
+    _check_rotation(path, "R", R)
+    if np.linalg.norm(T) <= 0:
+        raise CalibrationError(f"{path}: key 'T' is zero: the two cameras coincide")
+    return StereoRig.create(K1, D1.ravel(), K2, D2.ravel(), R, T.ravel(), width, height, dtype=dtype)
+
+
+def save_calib(rig: StereoRig, path) -> None:
+    """Write ``calib.yaml`` in the DESIGN.md §5 contract (cv2.FileStorage YAML)."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    n = lambda t: t.detach().cpu().to(torch.float64).numpy()  # noqa: E731
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", int(rig.width))
+    fs.write("image_height", int(rig.height))
+    fs.write("K1", n(rig.left.K))
+    fs.write("D1", n(rig.left.dist)[None])
+    fs.write("K2", n(rig.right.K))
+    fs.write("D2", n(rig.right.dist)[None])
+    fs.write("R", n(rig.R))
+    fs.write("T", n(rig.T_mm)[:, None])
+    fs.release()
+
+
+def load_opencv_stereo(intrinsics_path, extrinsics_path, image_size: tuple[int, int] | None = None,
+                       T_scale_mm: float = 1.0, dtype: torch.dtype = torch.float64) -> StereoRig:
+    """Read OpenCV's stereo_calib sample pair: intrinsics.yml (M1 D1 M2 D2), extrinsics.yml (R T).
+
+    Args:
+        image_size: (width, height); the sample files do not store it. When None, it is taken
+            from the left principal point as (2 cx + 1, 2 cy + 1), rounded.
+        T_scale_mm: millimetres per unit of T (the sample's unit is the chessboard square size).
+    """
+    ipath, epath = Path(intrinsics_path), Path(extrinsics_path)
+    fs = _open_storage(ipath)
+    try:
+        K1 = _read_matrix(fs, ipath, "M1", ((3, 3),))
+        D1 = _read_matrix(fs, ipath, "D1", _DIST_SHAPES)
+        K2 = _read_matrix(fs, ipath, "M2", ((3, 3),))
+        D2 = _read_matrix(fs, ipath, "D2", _DIST_SHAPES)
+    finally:
+        fs.release()
+    fs = _open_storage(epath)
+    try:
+        R = _read_matrix(fs, epath, "R", ((3, 3),))
+        T = _read_matrix(fs, epath, "T", ((3, 1), (1, 3)))
+    finally:
+        fs.release()
+    _check_intrinsics(ipath, "M1", K1)
+    _check_intrinsics(ipath, "M2", K2)
+    _check_rotation(epath, "R", R)
+    if image_size is None:
+        image_size = (int(round(2 * K1[0, 2] + 1)), int(round(2 * K1[1, 2] + 1)))
+    return StereoRig.create(K1, D1.ravel(), K2, D2.ravel(), R, T.ravel() * T_scale_mm,
+                            image_size[0], image_size[1], dtype=dtype)

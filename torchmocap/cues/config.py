@@ -1,0 +1,151 @@
+"""Configuration of the likelihood function (the cues and how they are fused).
+
+The field docstrings are the documentation of each setting (they become ``--help`` text).
+The validation here is cheap Python only; it never touches tensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = [
+    "CueConfig",
+    "EDGE_TERMS",
+    "KNOWN_TERMS",
+    "LIKELIHOOD_ALIASES",
+    "SAMPLE_MODES",
+    "parse_likelihood",
+]
+
+#: Single cues, named by the paper's equation number.
+#: eq1: edge search along the normals (SSD of distances); eq2: spread gradient map, SSD;
+#: eq6: spread gradient map, SAD (p'_g); eq3: region cue on the shirt mask;
+#: eq9: 3-D distance of head and hands to the triangulated skin blobs, missing blobs allowed.
+KNOWN_TERMS: frozenset[str] = frozenset({"eq1", "eq2", "eq3", "eq6", "eq9"})
+
+#: The edge cues; a likelihood uses at most one of them (they measure the same thing).
+EDGE_TERMS: frozenset[str] = frozenset({"eq1", "eq2", "eq6"})
+
+#: Names of the paper's fused likelihoods: Eq. 4 = Eq. 2 x Eq. 3, Eq. 10 = Eq. 6 x Eq. 9.
+LIKELIHOOD_ALIASES: dict[str, frozenset[str]] = {
+    "eq4": frozenset({"eq2", "eq3"}),
+    "eq10": frozenset({"eq6", "eq9"}),
+}
+
+SAMPLE_MODES: tuple[str, ...] = ("bilinear", "nearest")
+
+
+def parse_likelihood(name: str) -> frozenset[str]:
+    """Parse a likelihood name such as ``"eq6+eq9"`` into its set of cue terms.
+
+    A name is one or more terms joined by ``+`` (case and spaces ignored): ``eq1``, ``eq2``,
+    ``eq3``, ``eq6``, ``eq9``, or the aliases ``eq4`` (= ``eq2+eq3``) and ``eq10``
+    (= ``eq6+eq9``). The product of the cues' likelihoods (Eq. 4's rule) is their sum in log
+    space, so the order does not matter.
+
+    Raises:
+        ValueError: naming the unknown term, a repeated term, or more than one edge cue.
+
+    >>> sorted(parse_likelihood("eq6+eq9"))
+    ['eq6', 'eq9']
+    >>> sorted(parse_likelihood("eq4"))
+    ['eq2', 'eq3']
+    """
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"likelihood must be a non-empty string like 'eq6+eq9', got {name!r}")
+    terms: set[str] = set()
+    for raw in name.lower().replace(" ", "").split("+"):
+        if raw in LIKELIHOOD_ALIASES:
+            parts = LIKELIHOOD_ALIASES[raw]
+        elif raw in KNOWN_TERMS:
+            parts = frozenset({raw})
+        else:
+            known = ", ".join(sorted(KNOWN_TERMS | set(LIKELIHOOD_ALIASES)))
+            raise ValueError(
+                f"unknown likelihood term {raw!r} in {name!r}; known terms: {known} "
+                "(join them with '+', e.g. 'eq6+eq9')"
+            )
+        if terms & parts:
+            raise ValueError(f"likelihood {name!r} names {sorted(terms & parts)} twice")
+        terms |= parts
+    edges = terms & EDGE_TERMS
+    if len(edges) > 1:
+        raise ValueError(
+            f"likelihood {name!r} combines several edge cues {sorted(edges)}; use one of "
+            "eq1 (search), eq2 (SSD) or eq6 (SAD)"
+        )
+    return frozenset(terms)
+
+
+@dataclass(frozen=True)
+class CueConfig:
+    """Settings of the likelihood function p(z|s) (paper Sections 2-3).
+
+    Scales: the spread gradient map and the shirt mask are in [0, 1], so the edge and region
+    exponents (1 - g)^2, (1 - mean g) and (1 - r)^2 are means in [0, 1]; Eq. 9's exponent is a
+    mean squared distance in mm^2; Eq. 1's is a mean squared distance in px^2.
+    """
+
+    likelihood: str = "eq6+eq9"
+    """Which cues are multiplied (see ``parse_likelihood``). Default: Eq. 10, the paper's final
+    choice (edge SAD on the spread gradient map times the 3-D distance cue)."""
+
+    sigma_g: float = 0.15
+    """sigma_g of Eq. 2 / 6 (unitless: the map is in [0, 1]). With 0.15, 1/(2 sigma_g^2) = 22.2,
+    so the edge cue spans 22 nats between 'no edge anywhere' and 'edge everywhere', and a
+    particle whose mean g is 0.1 better gains 2.2 nats (x9 weight): sharp enough to pull 1000
+    particles onto the silhouette, flat enough that the weights of one generation do not
+    collapse onto a single particle. (The paper's 1-D study used sqrt(5) on a different,
+    unnormalised scale; its value is not transferable.)"""
+
+    sigma_r: float = 0.15
+    """sigma_r of Eq. 3 (unitless, shirt mask in [0, 1]). Equal to sigma_g, as in the paper's
+    1-D study (sigma_g = sigma_r), so Eq. 4 weighs edge and region alike."""
+
+    sigma_d_mm: float = 60.0
+    """sigma_d of Eq. 9 (mm). Triangulating a blob centroid at 2.5 m with a 110 mm baseline and
+    f ~ 380 px moves it by z^2 / (f b) ~ 150 mm in depth per pixel of disparity, and a face
+    centroid is ~50 mm in front of the head centre; with 60 mm a mean error of 60 mm costs
+    0.5 nat, 120 mm 2 nats and 200 mm 5.6 nats, so the cue drags the particles toward the
+    blobs (the paper's aim) without overruling the edge cue within the blobs' own noise."""
+
+    sigma_search_px: float = 1.0
+    """sigma of Eq. 1 (pixels). With mu_px = 5 the exponent spans mu^2 / (2 sigma^2) = 12.5
+    nats between 'every edge found on the model line' and 'no edge found'."""
+
+    search_px: int = 5
+    """delta of Eq. 1: search distance along the normal in each direction (pixels)."""
+
+    mu_px: float = 5.0
+    """mu of Eq. 1: the distance charged when no edge is found (pixels); = search_px, so a
+    miss costs as much as an edge at the end of the search range."""
+
+    edge_threshold: float = 0.5
+    """Eq. 1: a pixel is an edge pixel where the edge map exceeds this value."""
+
+    sample_mode: str = "bilinear"
+    """How maps are read at sub-pixel points: 'bilinear' (smooth, differentiable in uv) or
+    'nearest' (the paper's integer pixel reads)."""
+
+    per_camera: bool = True
+    """True: the edge and region cues are evaluated per camera (each normalised by its own
+    count M of valid points) and multiplied (implicit stereo, Section 2.3). False: one mean
+    over the points of both cameras."""
+
+    def __post_init__(self) -> None:
+        parse_likelihood(self.likelihood)
+        for key in ("sigma_g", "sigma_r", "sigma_d_mm", "sigma_search_px", "mu_px"):
+            value = getattr(self, key)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+                raise ValueError(f"cues.{key} must be a positive number, got {value!r}")
+        if not isinstance(self.search_px, int) or isinstance(self.search_px, bool) or self.search_px < 0:
+            raise ValueError(f"cues.search_px must be an integer >= 0, got {self.search_px!r}")
+        if self.sample_mode not in SAMPLE_MODES:
+            raise ValueError(f"cues.sample_mode must be one of {SAMPLE_MODES}, got {self.sample_mode!r}")
+        if not isinstance(self.per_camera, bool):
+            raise ValueError(f"cues.per_camera must be true or false, got {self.per_camera!r}")
+
+    @property
+    def terms(self) -> frozenset[str]:
+        """The parsed cue terms of ``likelihood``."""
+        return parse_likelihood(self.likelihood)
