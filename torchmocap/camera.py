@@ -103,7 +103,8 @@ class PinholeCamera:
 
     def world_to_camera(self, X_world: torch.Tensor) -> torch.Tensor:
         """``[..., 3]`` world points -> ``[..., 3]`` points in this camera's frame (mm)."""
-        return X_world @ self.R_cam_world.T + self.t_cam_world_mm
+        R = self.R_cam_world.to(X_world)
+        return X_world @ R.T + self.t_cam_world_mm.to(X_world)
 
     def project_with_depth(self, X_world: torch.Tensor, min_depth_mm: float = 1.0):
         """Project world points to distorted pixels.
@@ -118,8 +119,9 @@ class PinholeCamera:
         Xc = self.world_to_camera(X_world)
         z = Xc[..., 2]
         xy = Xc[..., :2] / z.clamp(min=min_depth_mm).unsqueeze(-1)
-        xy = distort_normalized(xy, self.dist)
-        uv = xy @ self.K[:2, :2].T + self.K[:2, 2]
+        xy = distort_normalized(xy, self.dist.to(xy))
+        K = self.K.to(xy)
+        uv = xy @ K[:2, :2].T + K[:2, 2]
         return uv, z
 
     def project(self, X_world: torch.Tensor) -> torch.Tensor:

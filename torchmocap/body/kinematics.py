@@ -1,0 +1,125 @@
+"""Batched forward kinematics: a fused FK built from a pytorch-kinematics chain.
+
+pytorch-kinematics is the source of truth for the chain (parsing, topology, joint data); its
+``forward_kinematics_tensor`` spends its time in many tiny 4x4 products (DESIGN.md §4, §8). The
+fused FK here walks the same frames level by level (a Python loop over tree depth only), folds
+fixed joints into constant offsets, and rotates with Rodrigues' formula written as
+``R_offset (I + sin q [a]x + (1 - cos q) [a]x^2)`` with the three matrices precomputed.
+``tests/body/test_kinematics.py`` keeps it equal to pytorch-kinematics, gradients included.
+"""
+
+from __future__ import annotations
+
+import pytorch_kinematics as pk
+import torch
+
+__all__ = ["FusedFK", "reference_fk"]
+
+
+def _skew(a: torch.Tensor) -> torch.Tensor:
+    x, y, z = a.tolist()
+    return torch.tensor([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]], dtype=a.dtype)
+
+
+class FusedFK(torch.nn.Module):
+    """Forward kinematics of selected links for a batch of configurations.
+
+    Args:
+        chain: a pytorch-kinematics chain.
+        dof_names: the column order of ``q`` (may differ from the chain's own order).
+        link_names: the links whose world poses are returned, in this order.
+    """
+
+    def __init__(self, chain: pk.Chain, dof_names: list[str], link_names: list[str]):
+        super().__init__()
+        col = {n: i for i, n in enumerate(dof_names)}
+        chain_dofs = chain.get_joint_parameter_names()
+        if sorted(chain_dofs) != sorted(dof_names):
+            raise ValueError(f"chain DOFs {chain_dofs} differ from {dof_names}")
+        root = chain.find_frame(chain.get_frame_names(exclude_fixed=False)[0])
+        eye = torch.eye(4, dtype=torch.float64)
+
+        # Walk the frame tree breadth first; fold fixed frames into their children's offsets.
+        frames = []  # (name, parent_index, static 4x4, dof column or -1, axis, is_revolute)
+        queue = [(root, -1, eye)]
+        while queue:
+            frame, parent, carried = queue.pop(0)
+            m = lambda t: eye if t is None else t.get_matrix()[0].to(torch.float64)  # noqa: E731
+            static = carried @ m(frame.link.offset) @ m(frame.joint.offset)
+            jtype = frame.joint.joint_type
+            if jtype == "fixed" and parent != -1:
+                for child in frame.children:
+                    queue.append((child, parent, static))
+                continue
+            index = len(frames)
+            if parent == -1:
+                frames.append((frame.name, -1, static, -1, torch.zeros(3, dtype=torch.float64), False))
+            else:
+                axis = frame.joint.axis.to(torch.float64).reshape(3)
+                frames.append((frame.name, parent, static, col[frame.joint.name], axis, jtype == "revolute"))
+            for child in frame.children:
+                queue.append((child, index, eye))
+        names = [f[0] for f in frames]
+        missing = [n for n in link_names if n not in names]
+        if missing:
+            raise ValueError(f"links {missing} are not movable frames of the chain")
+
+        depth = [0] * len(frames)
+        for i, f in enumerate(frames):
+            if f[1] >= 0:
+                depth[i] = depth[f[1]] + 1
+        self.num_levels = max(depth)
+        # frames are breadth first, so each level is a contiguous run of indices
+        self._level_bounds = []
+        for d in range(1, self.num_levels + 1):
+            idx = [i for i in range(len(frames)) if depth[i] == d]
+            self._level_bounds.append((idx[0], idx[-1] + 1))
+            assert idx == list(range(idx[0], idx[-1] + 1))
+
+        A = torch.stack([f[2][:3, :3] for f in frames])
+        B = torch.stack([f[2][:3, :3] @ _skew(f[4]) for f in frames])
+        C = torch.stack([f[2][:3, :3] @ _skew(f[4]) @ _skew(f[4]) for f in frames])
+        t = torch.stack([f[2][:3, 3] for f in frames])
+        slide = torch.stack([f[2][:3, :3] @ f[4] for f in frames])  # prismatic direction
+        revolute = torch.tensor([f[5] for f in frames])
+        self.register_buffer("A", A.float())
+        self.register_buffer("B", torch.where(revolute[:, None, None], B, 0).float())
+        self.register_buffer("C", torch.where(revolute[:, None, None], C, 0).float())
+        self.register_buffer("t", t.float())
+        self.register_buffer("slide", torch.where(revolute[:, None], 0, slide).float())
+        self.register_buffer("dof_col", torch.tensor([max(f[3], 0) for f in frames]))
+        self.register_buffer("parent", torch.tensor([max(f[1], 0) for f in frames]))
+        self.register_buffer("out_index", torch.tensor([names.index(n) for n in link_names]))
+        self.frame_names = names
+        self.link_names = list(link_names)
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        """``q [N, D]`` -> world poses of the selected links ``[N, L, 4, 4]``."""
+        N = q.shape[0]
+        qf = q.to(self.A.dtype)
+        R_levels = [torch.eye(3, dtype=qf.dtype, device=qf.device).expand(N, 1, 3, 3)]
+        t_levels = [torch.zeros(N, 1, 3, dtype=qf.dtype, device=qf.device)]
+        for lo, hi in self._level_bounds:
+            R_all = torch.cat(R_levels, dim=1)
+            t_all = torch.cat(t_levels, dim=1)
+            par = self.parent[lo:hi]
+            qj = qf[:, self.dof_col[lo:hi]]  # [N, J]
+            s, c1 = torch.sin(qj)[..., None, None], (1 - torch.cos(qj))[..., None, None]
+            R_local = self.A[lo:hi] + s * self.B[lo:hi] + c1 * self.C[lo:hi]  # [N, J, 3, 3]
+            t_local = self.t[lo:hi] + qj[..., None] * self.slide[lo:hi]  # [N, J, 3]
+            R_par, t_par = R_all[:, par], t_all[:, par]
+            R_levels.append(R_par @ R_local)
+            t_levels.append((R_par @ t_local[..., None])[..., 0] + t_par)
+        R = torch.cat(R_levels, dim=1)[:, self.out_index]
+        t = torch.cat(t_levels, dim=1)[:, self.out_index]
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=R.dtype, device=R.device).expand(N, len(self.link_names), 1, 4)
+        return torch.cat((torch.cat((R, t[..., None]), dim=-1), bottom), dim=-2)
+
+
+def reference_fk(chain: pk.Chain, q: torch.Tensor, dof_names: list[str], link_names: list[str]) -> torch.Tensor:
+    """pytorch-kinematics' own FK of ``link_names`` for ``q [N, D]`` in ``dof_names`` order."""
+    order = [dof_names.index(n) for n in chain.get_joint_parameter_names()]
+    th = q[:, order].to(dtype=chain.dtype)
+    all_frames = chain.forward_kinematics_tensor(th)  # frame-major (F, N, 4, 4)
+    idx = torch.tensor([chain.frame_to_idx[n] for n in link_names])
+    return all_frames[idx].transpose(0, 1)
