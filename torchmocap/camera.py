@@ -65,7 +65,7 @@ class PinholeCamera:
     """One calibrated camera.
 
     Attributes:
-        K: ``[3, 3]`` intrinsic matrix (pixels).
+        K: ``[3, 3]`` intrinsic matrix (pixels): fx, fy, cx, cy; like OpenCV, no skew.
         dist: ``[8]`` OpenCV distortion coefficients (zero padded).
         width, height: image size in pixels.
         R_cam_world: ``[3, 3]`` rotation from world (left camera) to this camera.
@@ -120,8 +120,8 @@ class PinholeCamera:
         z = Xc[..., 2]
         xy = Xc[..., :2] / z.clamp(min=min_depth_mm).unsqueeze(-1)
         xy = distort_normalized(xy, self.dist.to(xy))
-        K = self.K.to(xy)
-        uv = xy @ K[:2, :2].T + K[:2, 2]
+        K = self.K.to(xy)  # OpenCV's model: no skew term
+        uv = xy * torch.stack((K[0, 0], K[1, 1])) + K[:2, 2]
         return uv, z
 
     def project(self, X_world: torch.Tensor) -> torch.Tensor:
@@ -305,8 +305,9 @@ def _open_storage(path: Path):
         raise CalibrationError(f"{path}: calibration file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:  # malformed YAML
-        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({exc.msg if hasattr(exc, 'msg') else exc})") from None
+    except (cv2.error, SystemError) as exc:  # malformed YAML
+        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({detail})") from None
     if not fs.isOpened():
         raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file")
     return fs
@@ -353,8 +354,9 @@ def _check_intrinsics(path: Path, key: str, K: np.ndarray) -> None:
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise CalibrationError(f"{path}: key '{key}' has a non-positive focal length "
                                f"(fx={K[0, 0]}, fy={K[1, 1]})")
-    if abs(K[2, 2] - 1.0) > 1e-9 or abs(K[1, 0]) > 1e-9 or np.abs(K[2, :2]).max() > 1e-9:
-        raise CalibrationError(f"{path}: key '{key}' is not an upper-triangular intrinsic matrix with K[2,2] = 1")
+    if abs(K[2, 2] - 1.0) > 1e-9 or abs(K[1, 0]) > 1e-9 or abs(K[0, 1]) > 1e-9 or np.abs(K[2, :2]).max() > 1e-9:
+        raise CalibrationError(f"{path}: key '{key}' is not an intrinsic matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+                               "(OpenCV's model has no skew)")
 
 
 def _check_rotation(path: Path, key: str, R: np.ndarray) -> None:

@@ -147,7 +147,7 @@ class SilhouetteEdges(torch.nn.Module):
         if self.has_distortion:
             pts = torch.stack([distort_normalized(pts[:, c], self.dist[c]) for c in range(C)], dim=1)
         K = self.K[None, :, None]  # [1, C, 1, 3, 3]
-        u = K[..., 0, 0] * pts[..., 0] + K[..., 0, 1] * pts[..., 1] + K[..., 0, 2]
+        u = K[..., 0, 0] * pts[..., 0] + K[..., 0, 2]
         v = K[..., 1, 1] * pts[..., 1] + K[..., 1, 2]
         uv = torch.stack((u, v), dim=-1)
 

@@ -1,0 +1,44 @@
+import dataclasses
+
+import pytest
+
+from torchmocap.config import ConfigError, TrackConfig, config_from_dict, load_config, replace_path, save_config
+from conftest import REPO
+
+
+def test_paper_preset_equals_defaults():
+    assert load_config(REPO / "configs" / "paper.yaml") == TrackConfig()
+
+
+def test_round_trip(tmp_path):
+    cfg = replace_path(TrackConfig(), "body.edge_spacing_px", 2.0)
+    save_config(cfg, tmp_path / "c.yaml")
+    assert load_config(tmp_path / "c.yaml") == cfg
+
+
+def test_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TrackConfig().body.kind = "full25"
+
+
+@pytest.mark.parametrize("data, key", [
+    ({"bodyy": {}}, "bodyy"),
+    ({"body": {"spacing": 1}}, "body.spacing"),
+    ({"body": {"edge_spacing_px": "wide"}}, "body.edge_spacing_px"),
+    ({"body": {"edge_spacing_px": -1.0}}, "body.edge_spacing_px"),
+    ({"body": {"kind": "octopus"}}, "body.kind"),
+    ({"body": 3}, "body"),
+])
+def test_rejects_unknown_keys_and_wrong_types(data, key):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(data, "preset.yaml")
+    assert "preset.yaml" in str(err.value) and f"'{key}'" in str(err.value)
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("body: [unclosed\n")
+    with pytest.raises(ConfigError, match="bad.yaml"):
+        load_config(bad)
