@@ -2,7 +2,7 @@
 
 Both dataclasses are frozen and hold only plain Python values (floats, ints, strings and tuples
 of floats), so that ``torchmocap.config`` can nest them into ``TrackConfig`` and read them from
-YAML. Every field is documented by the comment directly above it.
+YAML. Every field is documented by the string literal below it.
 
 Colour intervals are 6-tuples ``(h_min, h_max, s_min, s_max, i_min, i_max)`` in HSI space
 (see :mod:`torchmocap.imaging.hsi`): hue in degrees ``[0, 360)``, saturation and intensity in
@@ -41,26 +41,30 @@ def _check_odd_kernel(name: str, k: int) -> None:
 class ImagingConfig:
     """Settings of the image processing line (:class:`torchmocap.imaging.ImageLine`)."""
 
-    # Shirt (foreground) colour interval in HSI, (h_min, h_max, s_min, s_max, i_min, i_max).
-    # Default: a saturated blue shirt, hue 200-250 deg, S >= 0.35, I in 0.08-0.95 (wide in I so
-    # that shaded folds and the dark side of the torso stay foreground).
     shirt_hsi: HSIInterval = (200.0, 250.0, 0.35, 1.0, 0.08, 0.95)
-    # Skin colour interval in HSI (head and hands). Default: hue 340 -> 50 deg (wraps through
-    # red), S 0.12-0.65 (skin is moderately saturated; excludes grey and saturated red/orange),
-    # I 0.2-0.98 (excludes dark shadows).
+    """Shirt (foreground) colour interval in HSI, (h_min, h_max, s_min, s_max, i_min, i_max).
+    Default: a saturated blue shirt, hue 200-250 deg, S >= 0.35, I in 0.08-0.95 (wide in I so
+    that shaded folds and the dark side of the torso stay foreground).
+    """
     skin_hsi: HSIInterval = (340.0, 50.0, 0.12, 0.65, 0.2, 0.98)
-    # Side of the square Gaussian kernel that smooths the input images (paper: 3 x 3). Odd.
+    """Skin colour interval in HSI (head and hands). Default: hue 340 -> 50 deg (wraps through
+    red), S 0.12-0.65 (skin is moderately saturated; excludes grey and saturated red/orange), I
+    0.2-0.98 (excludes dark shadows).
+    """
     smooth_kernel: int = 3
-    # Standard deviation (px) of the smoothing Gaussian. 0.8 is OpenCV's automatic sigma for a
-    # 3 x 3 kernel, i.e. the binomial [1 2 1] / 4 kernel.
+    """Side of the square Gaussian kernel that smooths the input images (paper: 3 x 3). Odd."""
     smooth_sigma: float = 0.8
-    # Side of the square Gaussian kernel that spreads the binary edge map (paper: 3 x 3 or 5 x 5).
+    """Standard deviation (px) of the smoothing Gaussian. 0.8 is OpenCV's automatic sigma for a
+    3 x 3 kernel, close to the binomial [1 2 1] / 4 kernel.
+    """
     spread_kernel: int = 5
-    # Standard deviation (px) of the spreading Gaussian.
+    """Side of the square Gaussian kernel that spreads the binary edge map (paper: 3 x 3 or 5 x 5)."""
     spread_sigma: float = 1.0
-    # Implementation: "kornia" (torch tensors, any device) or "opencv" (CPU, uint8/float32 numpy,
-    # fastest on the CPU). Both give the same maps up to rounding.
+    """Standard deviation (px) of the spreading Gaussian."""
     backend: str = "kornia"
+    """Implementation: "kornia" (torch tensors, any device) or "opencv" (CPU, OpenCV on
+    uint8/float32 numpy images, fastest on the CPU). Both give the same maps up to rounding.
+    """
 
     def __post_init__(self) -> None:
         _check_interval("shirt_hsi", self.shirt_hsi)
@@ -82,38 +86,45 @@ class BlobConfig:
     f ~ 390 px, 110 mm baseline) with the subject 1.5-4 m away; scale the pixel areas with the
     square of the image size for other resolutions."""
 
-    # Smallest connected skin region kept, in pixels (a hand at 4 m covers ~60 px at 320 x 240).
     min_area_px: int = 20
-    # Largest connected skin region kept, in pixels (a face at 1 m covers ~3000 px).
+    """Smallest connected skin region kept, in pixels (a hand at 4 m covers ~60 px at 320 x 240)."""
     max_area_px: int = 6000
-    # Largest bounding-box aspect ratio max(w, h) / min(w, h) of a kept region (rejects long
-    # thin skin-coloured structures such as door frames and table edges; a forearm-and-hand
-    # region seen from the side reaches ~2.5).
+    """Largest connected skin region kept, in pixels (a face at 1 m covers ~3000 px)."""
     max_aspect: float = 3.5
-    # Connectivity of the connected components: 4 or 8.
+    """Largest bounding-box aspect ratio max(w, h) / min(w, h) of a kept region (rejects long thin
+    skin-coloured structures such as door frames and table edges; a forearm-and-hand region seen
+    from the side reaches ~2.5).
+    """
     connectivity: int = 8
-    # At most this many regions per camera (the largest) enter stereo matching; bounds the
-    # brute-force matching, which enumerates max_candidates! permutations.
+    """Connectivity of the connected components: 4 or 8."""
     max_candidates: int = 6
-    # Largest symmetric epipolar distance (px) of a matched pair of centroids.
+    """At most this many regions per camera (the largest) enter stereo matching; bounds the
+    brute-force matching, which enumerates max_candidates! permutations (1..8).
+    """
     max_epipolar_px: float = 4.0
-    # Largest ratio max(area_l, area_r) / min(area_l, area_r) of a matched pair.
+    """Largest symmetric epipolar distance (px) of a matched pair of centroids."""
     max_size_ratio: float = 2.0
-    # Largest ratio of the two bounding-box aspect ratios (h / w) of a matched pair.
+    """Largest ratio max(area_l, area_r) / min(area_l, area_r) of a matched pair."""
     max_aspect_ratio_change: float = 2.0
-    # Plausible depth range (mm, z in the left camera frame) of a triangulated blob; rejects
-    # matches between unrelated regions that happen to share an epipolar line.
+    """Largest ratio of the two bounding-box aspect ratios (h / w) of a matched pair."""
     min_depth_mm: float = 500.0
+    """Nearest plausible depth (mm, z in both camera frames) of a triangulated blob; rejects
+    matches between unrelated regions that happen to share an epipolar line.
+    """
     max_depth_mm: float = 6000.0
-    # Without predictions: the head is the highest matched blob (smallest v) among those whose
-    # area is at least this fraction of the largest matched blob's area.
+    """Farthest plausible depth (mm, z in both camera frames) of a triangulated blob."""
     head_min_area_fraction: float = 0.5
-    # Without predictions: a hand must lie within this 3D distance (mm) of the head (arm reach
-    # plus margin); farther matched blobs are treated as background.
+    """Without predictions: the head is the highest matched blob (smallest v) among those whose
+    area is at least this fraction of the largest matched blob's area.
+    """
     max_hand_head_distance_mm: float = 1200.0
-    # With predictions (or a previous observation): a blob is given a label only if it lies
-    # within this 3D distance (mm) of that label's predicted position.
+    """Without predictions: a hand must lie within this 3D distance (mm) of the head (arm reach
+    plus margin); farther matched blobs are treated as background.
+    """
     max_prediction_distance_mm: float = 350.0
+    """With predictions (or a previous observation): a blob is given a label only if it lies within
+    this 3D distance (mm) of that label's predicted position.
+    """
 
     def __post_init__(self) -> None:
         if not (0 <= self.min_area_px <= self.max_area_px):

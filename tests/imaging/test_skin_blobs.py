@@ -1,0 +1,195 @@
+"""Skin blobs: filtering, stereo matching, triangulation, labelling (torchmocap.imaging.blobs)."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from torchmocap.camera import StereoRig
+from torchmocap.imaging import (BlobConfig, BlobDetector, BlobObservation, Blobs, ImageLine,
+                                detect_blobs, find_blobs, label_blobs, match_blobs)
+
+SKIN = (220, 170, 140)
+BACKGROUND = (90, 110, 100)
+W, H = 320, 240
+# head (face), subject's left hand (image right: x > 0 when facing the cameras), right hand
+TRUTH = torch.tensor([[0.0, -450.0, 2500.0], [380.0, 120.0, 2300.0], [-360.0, 160.0, 2700.0]],
+                     dtype=torch.float64)
+RADII_MM = (95.0, 45.0, 45.0)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return StereoRig.paper_default(W, H)
+
+
+def _disc(im: np.ndarray, u: float, v: float, r: float, colour=SKIN) -> None:
+    """Filled disc with a sub-pixel centre (cv2 fixed point, 4 fractional bits)."""
+    cv2.circle(im, (round(u * 16), round(v * 16)), max(1, round(r * 16)), colour, -1, cv2.LINE_8, 4)
+
+
+def _scene(rig, points=TRUTH, radii=RADII_MM, hide=(), distractors=()):
+    """Stereo pair [2, H, W, 3] uint8 of skin discs at the projections of 3D points.
+
+    hide: (row, camera) pairs not drawn; distractors: (camera, u, v, r_px) discs drawn in one
+    image only.
+    """
+    uv, z = rig.project_with_depth(points)
+    f = float(rig.left.K[0, 0])
+    imgs = []
+    for c in range(2):
+        im = np.full((H, W, 3), BACKGROUND, np.uint8)
+        for k in range(points.shape[0]):
+            if (k, c) not in hide:
+                _disc(im, *uv[k, c].tolist(), f * radii[k] / float(z[k, c]))
+        for cam, u, v, r in distractors:
+            if cam == c:
+                _disc(im, u, v, r)
+        imgs.append(im)
+    return np.stack(imgs), uv
+
+
+def _skin(imgs) -> torch.Tensor:
+    """[2, 1, H, W] skin masks (the OpenCV line: identical masks, fast on a busy CPU)."""
+    return ImageLine(backend="opencv")(list(imgs)).skin
+
+
+def test_find_blobs_filters_by_area_and_aspect():
+    m = np.zeros((60, 80), np.uint8)
+    cv2.circle(m, (20, 30), 6, 1, -1)  # ~113 px: kept
+    m[2:4, 2:4] = 1  # 4 px: too small
+    m[5:50, 70:72] = 1  # 2 x 45: too elongated
+    cv2.rectangle(m, (40, 40), (60, 55), 1, -1)  # 21 x 16 = 336 px: kept by default, too big below
+    blobs = find_blobs(torch.from_numpy(m).float()[None], BlobConfig(min_area_px=20, max_aspect=3.5))
+    assert len(blobs) == 2
+    assert blobs.areas_px[0] == 336 and blobs.areas_px[1] == float(m[20:41, 10:31].sum())
+    torch.testing.assert_close(blobs.centroids_px[1], torch.tensor([20.0, 30.0], dtype=torch.float64))
+    small = find_blobs(m, BlobConfig(min_area_px=20, max_area_px=200))
+    assert len(small) == 1 and small.areas_px[0] < 200
+    loose = find_blobs(m, BlobConfig(min_area_px=2, max_aspect=30.0))
+    assert len(loose) == 4
+
+
+def test_triangulated_positions_and_labels(rig):
+    imgs, uv = _scene(rig)
+    obs = detect_blobs(_skin(imgs), rig)
+    assert isinstance(obs, BlobObservation)
+    assert obs.positions_mm.shape == (3, 3) and obs.positions_mm.dtype == torch.float32
+    assert obs.present.tolist() == [True, True, True]
+    assert obs.centroids_px.shape == (3, 2, 2) and obs.areas_px.shape == (3, 2)
+    err = obs.positions_mm.double() - TRUTH
+    # a 0.1 px disparity error moves the depth by ~15 mm at 2.5 m; x and y are far better
+    assert err[:, :2].abs().max() < 3.0, err
+    assert err[:, 2].abs().max() < 15.0, err
+    assert (obs.centroids_px.double() - uv).abs().max() < 0.2
+    assert obs.areas_px[0].min() > 3 * obs.areas_px[1:].max()  # the face is the large blob
+
+
+def test_one_sided_distractor_is_not_matched(rig):
+    uv = rig.project(TRUTH)
+    # a hand-sized skin disc in the left image only, on the right hand's epipolar line at a
+    # position whose only partner would lie behind the cameras, and another one off all lines
+    v_rh = float(uv[2, 0, 1])
+    distractors = [(0, 60.0, v_rh, 7.0), (0, 280.0, 215.0, 7.0)]
+    imgs, _ = _scene(rig, distractors=distractors)
+    skin = _skin(imgs)
+    assert len(find_blobs(skin[0])) == 5 and len(find_blobs(skin[1])) == 3
+    obs = detect_blobs(skin, rig)
+    assert obs.present.all()
+    assert (obs.positions_mm.double() - TRUTH).norm(dim=-1).max() < 15.0
+    left_u = obs.centroids_px[:, 0, 0]
+    assert ((left_u - 60.0).abs() > 5).all() and ((left_u - 280.0).abs() > 5).all()
+
+
+def test_missing_blobs_are_flagged(rig):
+    imgs, _ = _scene(rig, hide=[(2, 1)])  # right hand hidden in the right image
+    obs = detect_blobs(_skin(imgs), rig)
+    assert obs.present.tolist() == [True, True, False]
+    assert torch.all(obs.positions_mm[2] == 0) and torch.all(obs.centroids_px[2] == 0)
+    assert torch.all(obs.areas_px[2] == 0)
+    assert (obs.positions_mm[:2].double() - TRUTH[:2]).norm(dim=-1).max() < 15.0
+    empty = detect_blobs(torch.zeros(2, 1, H, W), rig)
+    assert not empty.present.any() and torch.all(empty.positions_mm == 0)
+
+
+def test_size_ratio_rejects_match(rig):
+    radii = (95.0, 45.0, 45.0)
+    imgs, _ = _scene(rig, radii=radii, hide=[(1, 1)])
+    uv, z = rig.project_with_depth(TRUTH)
+    _disc(imgs[1], *uv[1, 1].tolist(), 2.0 * 390.0 * 45.0 / float(z[1, 1]))  # 4x the area
+    obs = detect_blobs(_skin(imgs), rig)
+    assert obs.present.tolist() == [True, False, True]
+    obs_loose = detect_blobs(_skin(imgs), rig, BlobConfig(max_size_ratio=5.0))
+    assert obs_loose.present.tolist() == [True, True, True]
+
+
+def _blobs_from_points(rig, points: torch.Tensor, area: float = 150.0) -> tuple[Blobs, Blobs]:
+    uv = rig.project(points)
+    n = points.shape[0]
+    boxes = torch.tensor([[0.0, 0.0, 14.0, 14.0]], dtype=torch.float64).expand(n, 4)
+    areas = torch.full((n,), area, dtype=torch.float64)
+    return Blobs(uv[:, 0], areas, boxes), Blobs(uv[:, 1], areas, boxes)
+
+
+def test_matching_two_hands_on_one_epipolar_line(rig):
+    # 120 mm apart at 2.5 m: 19 px apart in the image, ~17 px disparity, so the left image's
+    # right blob could also pair with the right image's left blob (depth ~1.2 m) -- a greedy
+    # matcher taking that pair first would lose a hand; the matching must keep both.
+    pts = torch.tensor([[-60.0, 0.0, 2500.0], [60.0, 0.0, 2500.0]], dtype=torch.float64)
+    left, right = _blobs_from_points(rig, pts)
+    perm = torch.tensor([1, 0])
+    il, ir, X = match_blobs(left, right.select(perm), rig)
+    assert il.tolist() == [0, 1] and perm[ir].tolist() == [0, 1]
+    torch.testing.assert_close(X, pts, atol=1e-6, rtol=0)
+    # the depth gate: at 1.2 m, nothing in front of 1.5 m is plausible -> only true pairs
+    il, ir, _ = match_blobs(left, right, rig, BlobConfig(min_depth_mm=2400.0))
+    assert il.tolist() == [0, 1] and ir.tolist() == [0, 1]
+    il, _, _ = match_blobs(left, right, rig, BlobConfig(min_depth_mm=2600.0))
+    assert il.numel() == 0
+
+
+def test_heuristic_labels_sides_and_head():
+    X = torch.tensor([[380.0, 120.0, 2300.0], [0.0, -450.0, 2500.0], [-360.0, 160.0, 2700.0]],
+                     dtype=torch.float64)
+    uv = torch.tensor([[224.0, 140.0], [160.0, 49.0], [107.0, 143.0]], dtype=torch.float64)
+    area = torch.tensor([200.0, 730.0, 150.0], dtype=torch.float64)
+    assert label_blobs(X, uv, area).tolist() == [1, 0, 2]
+    # hands raised above the head but small: the head is still the large blob
+    uv_raised = uv.clone()
+    uv_raised[[0, 2], 1] = 20.0
+    assert label_blobs(X, uv_raised, area).tolist() == [1, 0, 2]
+    # one hand only: its side follows from its position relative to the head
+    assert label_blobs(X[[1, 2]], uv[[1, 2]], area[[1, 2]]).tolist() == [0, -1, 1]
+    assert label_blobs(X[[0, 1]], uv[[0, 1]], area[[0, 1]]).tolist() == [1, 0, -1]
+    # a blob beyond arm's reach of the head is not a hand
+    far = X.clone()
+    far[2] = torch.tensor([-1500.0, 160.0, 4500.0], dtype=torch.float64)
+    assert label_blobs(far, uv, area).tolist() == [1, 0, -1]
+
+
+def test_labels_follow_predictions_and_previous(rig):
+    # the subject has turned its back: its left hand is now on the image's left (x < 0)
+    turned = TRUTH[[0, 2, 1]].clone()
+    imgs, _ = _scene(rig, points=turned)
+    skin = _skin(imgs)
+    plain = detect_blobs(skin, rig)
+    assert (plain.positions_mm.double() - turned).norm(dim=-1)[1:].min() > 500  # image sides
+    predicted = turned + torch.tensor([30.0, -20.0, 40.0], dtype=torch.float64)
+    obs = detect_blobs(skin, rig, predicted_mm=predicted)
+    assert obs.present.all()
+    assert (obs.positions_mm.double() - turned).norm(dim=-1).max() < 15.0
+    detector = BlobDetector(BlobConfig(), rig)
+    prev = detector(skin, predicted_mm=predicted)
+    again = detector(skin, previous=prev)
+    torch.testing.assert_close(again.positions_mm, prev.positions_mm)
+    # a prediction farther than the gate leaves that label missing instead of guessing
+    off = predicted.clone()
+    off[1] += torch.tensor([0.0, 600.0, 0.0], dtype=torch.float64)
+    obs_off = detect_blobs(skin, rig, predicted_mm=off)
+    assert obs_off.present.tolist() == [True, False, True]
+    # a previous observation with a missing hand: that hand is taken by its image side
+    partial = BlobObservation(prev.positions_mm * torch.tensor([[1.0], [1.0], [0.0]]),
+                              torch.tensor([True, True, False]), prev.centroids_px, prev.areas_px)
+    obs_partial = detector(skin, previous=partial)
+    assert obs_partial.present.all()
+    assert (obs_partial.positions_mm.double() - turned).norm(dim=-1).max() < 15.0

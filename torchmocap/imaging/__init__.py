@@ -1,0 +1,18 @@
+"""Image processing line and skin blobs (paper §4).
+
+``ImageLine(config)(images) -> ImageMaps`` turns a stereo pair ``[C, 3, H, W]`` into the spread
+gradient map of the shirt silhouette and the shirt and skin masks;
+``BlobDetector(config, rig)(maps.skin) -> BlobObservation`` finds, matches, triangulates and
+labels the head and hand blobs. See the modules for definitions.
+"""
+
+from .blobs import (BLOB_NAMES, BlobDetector, BlobObservation, Blobs, detect_blobs, find_blobs,
+                    label_blobs, match_blobs)
+from .config import BlobConfig, ImagingConfig
+from .hsi import in_interval, rgb_to_hsi
+from .line import ImageLine, ImageMaps
+
+__all__ = [
+    "BLOB_NAMES", "BlobConfig", "BlobDetector", "BlobObservation", "Blobs", "ImageLine", "ImageMaps",
+    "ImagingConfig", "detect_blobs", "find_blobs", "in_interval", "label_blobs", "match_blobs", "rgb_to_hsi",
+]

@@ -1,0 +1,340 @@
+"""Skin blobs: the head and the hands as three natural markers (paper §3.3, §4).
+
+Per frame: connected components of each camera's skin mask -> filter by area and bounding-box
+aspect ratio -> match across the stereo pair by epipolar distance, size ratio, aspect ratio and
+plausible depth -> triangulate the matched centroids -> label the matches head / left_hand /
+right_hand. Blobs that cannot be found, matched or labelled are *missing* (the distance cue
+then ignores them, paper Eq. 7-9).
+
+Labelling. With predicted 3D positions (the tracker's estimate) or, failing those, a previous
+:class:`BlobObservation`, each label takes the matched blob nearest to its prediction, jointly
+over all labels (brute force over the few injective assignments), within
+``BlobConfig.max_prediction_distance_mm``. Without any prediction: the head is the highest
+matched blob (smallest v in the left image) among the large ones (area at least
+``head_min_area_fraction`` of the largest), the hands are the two largest other blobs within
+``max_hand_head_distance_mm`` of the head, and the sides follow from the image: the subject is
+assumed to face the cameras, so the subject's LEFT hand is the one at the LARGER u (image right);
+a single hand is left if it lies right of the head in the image.
+
+Only the connected components run in OpenCV (uint8, CPU); matching and labelling are small
+vectorised tensor ops over all blob pairs / assignments, with no loop over pixels.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+import torch
+
+from .config import BlobConfig
+
+__all__ = ["BLOB_NAMES", "HEAD", "LEFT_HAND", "RIGHT_HAND", "BlobObservation", "Blobs",
+           "find_blobs", "match_blobs", "label_blobs", "detect_blobs", "BlobDetector"]
+
+BLOB_NAMES = ("head", "left_hand", "right_hand")
+"""Row order of every per-blob tensor in :class:`BlobObservation`."""
+HEAD, LEFT_HAND, RIGHT_HAND = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class BlobObservation:
+    """Triangulated head and hand blobs of one stereo frame (rows: :data:`BLOB_NAMES`).
+
+    Attributes:
+        positions_mm: ``[3, 3]`` float32 3D centroids in the left camera frame (mm); zeros
+            where missing (the paper's ``c_i = 0``).
+        present: ``[3]`` bool, which rows were observed.
+        centroids_px: ``[3, 2, 2]`` float32 (row, camera, uv) pixel centroids in the left and
+            right image; zeros where missing.
+        areas_px: ``[3, 2]`` float32 (row, camera) blob areas in pixels; zeros where missing.
+    """
+
+    positions_mm: torch.Tensor
+    present: torch.Tensor
+    centroids_px: torch.Tensor
+    areas_px: torch.Tensor
+
+    @staticmethod
+    def missing() -> "BlobObservation":
+        """An observation with all three blobs missing."""
+        return BlobObservation(torch.zeros(3, 3), torch.zeros(3, dtype=torch.bool),
+                               torch.zeros(3, 2, 2), torch.zeros(3, 2))
+
+    def to(self, device=None) -> "BlobObservation":
+        """The same observation on another device."""
+        return BlobObservation(self.positions_mm.to(device), self.present.to(device),
+                               self.centroids_px.to(device), self.areas_px.to(device))
+
+
+@dataclass(frozen=True)
+class Blobs:
+    """Skin-coloured regions of one camera image (M regions).
+
+    Attributes:
+        centroids_px: ``[M, 2]`` float64 (u, v) centroids (pixel centres at integers).
+        areas_px: ``[M]`` float64 areas in pixels.
+        boxes_px: ``[M, 4]`` float64 bounding boxes (x, y, w, h) in pixels.
+    """
+
+    centroids_px: torch.Tensor
+    areas_px: torch.Tensor
+    boxes_px: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.areas_px.shape[0])
+
+    def select(self, index: torch.Tensor) -> "Blobs":
+        return Blobs(self.centroids_px[index], self.areas_px[index], self.boxes_px[index])
+
+
+def _mask_to_uint8(mask) -> np.ndarray:
+    """``[H, W]`` or ``[1, H, W]`` float/bool tensor or array -> ``[H, W]`` uint8 {0, 1}."""
+    if isinstance(mask, torch.Tensor):
+        mask = mask.detach().cpu().numpy()
+    mask = np.asarray(mask)
+    if mask.ndim == 3 and mask.shape[0] == 1:
+        mask = mask[0]
+    if mask.ndim != 2:
+        raise ValueError(f"expected a mask [H, W] or [1, H, W], got {mask.shape}")
+    return np.ascontiguousarray((mask > 0.5) if mask.dtype != np.uint8 else (mask > 0), dtype=np.uint8)
+
+
+def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
+    """Connected skin regions of one image, filtered by area and aspect ratio.
+
+    Args:
+        mask: ``[H, W]`` or ``[1, H, W]`` skin mask (float {0, 1}, bool or uint8; tensor or array).
+        config: ``min_area_px``, ``max_area_px``, ``max_aspect``, ``connectivity``,
+            ``max_candidates`` (the largest regions are kept).
+    Returns:
+        :class:`Blobs`, sorted by decreasing area, at most ``config.max_candidates`` of them.
+    """
+    m = _mask_to_uint8(mask)
+    _, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=config.connectivity,
+                                                              ltype=cv2.CV_32S)
+    stats = torch.from_numpy(stats[1:].astype(np.float64))  # drop the background label 0
+    cent = torch.from_numpy(np.ascontiguousarray(centroids[1:], dtype=np.float64))
+    area = stats[:, cv2.CC_STAT_AREA]
+    w, h = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
+    aspect = torch.maximum(w, h) / torch.minimum(w, h)
+    keep = (area >= config.min_area_px) & (area <= config.max_area_px) & (aspect <= config.max_aspect)
+    idx = torch.nonzero(keep).flatten()
+    idx = idx[torch.argsort(area[idx], descending=True, stable=True)][: config.max_candidates]
+    return Blobs(cent[idx], area[idx], stats[idx, :4])
+
+
+@lru_cache(maxsize=None)
+def _permutations(n: int) -> torch.Tensor:
+    """``[n!, n]`` long: all permutations of ``range(n)``."""
+    return torch.tensor(list(itertools.permutations(range(n))), dtype=torch.long).reshape(-1, n)
+
+
+_UNMATCHED = 10.0  # cost of leaving a blob unmatched; valid pair costs lie in [0, 3]
+
+
+def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig()):
+    """Match left and right blobs one to one and triangulate the matches.
+
+    A pair (i, j) is a candidate when its symmetric epipolar distance is at most
+    ``max_epipolar_px``, its area ratio at most ``max_size_ratio``, its bounding-box aspect
+    ratio change at most ``max_aspect_ratio_change`` and its triangulated depth within
+    ``[min_depth_mm, max_depth_mm]`` in both cameras. Its cost is the sum of those three
+    ratios, each normalised to [0, 1] (log scale for the ratios). The matching maximises the
+    number of matched pairs first and minimises the total cost second, by brute force over all
+    permutations of the padded ``[M, N]`` cost matrix (``M, N <= max_candidates``).
+
+    Args:
+        left, right: blobs of the left and right image.
+        rig: :class:`torchmocap.camera.StereoRig`.
+        config: the gates above.
+    Returns:
+        ``(index_left [K] long, index_right [K] long, X_mm [K, 3] float64)``, sorted by
+        ``index_left``; ``X_mm`` in the left camera frame.
+    """
+    M, N = len(left), len(right)
+    if M == 0 or N == 0:
+        empty = torch.zeros(0, dtype=torch.long)
+        return empty, empty, torch.zeros(0, 3, dtype=torch.float64)
+    uvl = left.centroids_px[:, None, :].expand(M, N, 2)
+    uvr = right.centroids_px[None, :, :].expand(M, N, 2)
+    epi = rig.epipolar_distance(uvl, uvr).to(torch.float64)  # [M, N] px
+    X = rig.triangulate(uvl, uvr).to(torch.float64)  # [M, N, 3] left camera frame
+    z_left = X[..., 2]
+    z_right = X @ rig.R.to(torch.float64)[2] + rig.T_mm.to(torch.float64)[2]
+    size_ratio = torch.maximum(left.areas_px[:, None], right.areas_px[None, :]) / \
+        torch.minimum(left.areas_px[:, None], right.areas_px[None, :])
+    asp_l = left.boxes_px[:, 3] / left.boxes_px[:, 2]
+    asp_r = right.boxes_px[:, 3] / right.boxes_px[:, 2]
+    asp_change = torch.maximum(asp_l[:, None], asp_r[None, :]) / torch.minimum(asp_l[:, None], asp_r[None, :])
+    valid = ((epi <= config.max_epipolar_px) & (size_ratio <= config.max_size_ratio)
+             & (asp_change <= config.max_aspect_ratio_change)
+             & (z_left >= config.min_depth_mm) & (z_left <= config.max_depth_mm)
+             & (z_right >= config.min_depth_mm) & (z_right <= config.max_depth_mm)
+             & torch.isfinite(X).all(-1))
+    cost = (epi / config.max_epipolar_px + size_ratio.log() / np.log(config.max_size_ratio)
+            + asp_change.log() / np.log(config.max_aspect_ratio_change))
+    n = max(M, N)
+    padded = torch.full((n, n), _UNMATCHED, dtype=torch.float64)
+    padded[:M, :N] = torch.where(valid, cost, torch.full_like(cost, _UNMATCHED))
+    perms = _permutations(n)  # [P, n]: row i is matched to column perms[p, i]
+    total = padded.gather(1, perms.T).T.sum(-1)  # [P]
+    cols = perms[torch.argmin(total)]  # [n]
+    rows = torch.arange(n)
+    real = (rows < M) & (cols < N)  # drop the padding
+    rows, cols = rows[real], cols[real]
+    matched = valid[rows, cols]  # an invalid pair at cost _UNMATCHED means both unmatched
+    il, ir = rows[matched], cols[matched]
+    return il, ir, X[il, ir]
+
+
+@lru_cache(maxsize=None)
+def _assignments(k: int) -> torch.Tensor:
+    """``[A, 3]`` long: all injective maps of the 3 labels to ``range(k)`` or -1 (missing)."""
+    rows = [a for a in itertools.product(range(-1, k), repeat=3)
+            if len([x for x in a if x >= 0]) == len({x for x in a if x >= 0})]
+    return torch.tensor(rows, dtype=torch.long).reshape(-1, 3)
+
+
+def _label_heuristic(X: torch.Tensor, uv: torch.Tensor, area: torch.Tensor,
+                     config: BlobConfig) -> torch.Tensor:
+    """Labels without predictions (module docstring). Returns ``[3]`` long, -1 = missing."""
+    out = torch.full((3,), -1, dtype=torch.long)
+    K = X.shape[0]
+    if K == 0:
+        return out
+    large = area >= config.head_min_area_fraction * area.max()
+    v = torch.where(large, uv[:, 1], torch.full_like(uv[:, 1], float("inf")))
+    head = int(torch.argmin(v))
+    out[HEAD] = head
+    others = torch.ones(K, dtype=torch.bool)
+    others[head] = False
+    others &= torch.linalg.norm(X - X[head], dim=-1) <= config.max_hand_head_distance_mm
+    cand = torch.nonzero(others).flatten()
+    cand = cand[torch.argsort(area[cand], descending=True, stable=True)][:2]
+    if cand.numel() == 2:
+        by_u = cand[torch.argsort(uv[cand, 0], descending=True)]  # larger u first = left hand
+        out[LEFT_HAND], out[RIGHT_HAND] = by_u[0], by_u[1]
+    elif cand.numel() == 1:
+        side = LEFT_HAND if uv[cand[0], 0] > uv[head, 0] else RIGHT_HAND
+        out[side] = cand[0]
+    return out
+
+
+def label_blobs(X_mm: torch.Tensor, uv_left: torch.Tensor, areas_px: torch.Tensor,
+                config: BlobConfig = BlobConfig(), predicted_mm: torch.Tensor | None = None,
+                predicted_valid: torch.Tensor | None = None) -> torch.Tensor:
+    """Give the matched blobs the labels head / left_hand / right_hand.
+
+    Args:
+        X_mm: ``[K, 3]`` triangulated blobs (left camera frame, mm).
+        uv_left: ``[K, 2]`` their centroids in the left image (px).
+        areas_px: ``[K]`` their areas (px, e.g. mean of the two images).
+        config: labelling settings.
+        predicted_mm: optional ``[3, 3]`` predicted positions (rows :data:`BLOB_NAMES`, mm).
+        predicted_valid: optional ``[3]`` bool, which predictions to use (default: all).
+    Returns:
+        ``[3]`` long: index into the K blobs for head, left_hand, right_hand; -1 = missing.
+    """
+    K = X_mm.shape[0]
+    X_mm = X_mm.to(torch.float64)
+    if predicted_mm is None or K == 0:
+        return _label_heuristic(X_mm, uv_left, areas_px, config)
+    P = torch.as_tensor(predicted_mm, dtype=torch.float64).reshape(3, 3)
+    pv = torch.ones(3, dtype=torch.bool) if predicted_valid is None else \
+        torch.as_tensor(predicted_valid, dtype=torch.bool).reshape(3)
+    if not bool(pv.any()):
+        return _label_heuristic(X_mm, uv_left, areas_px, config)
+    gate = config.max_prediction_distance_mm
+    dist = torch.cdist(P, X_mm)  # [3, K]
+    # predicted labels: distance within the gate; unpredicted labels: any blob, at a cost just
+    # under that of leaving the label missing (so predicted labels claim their blobs first)
+    cost = torch.where(pv[:, None], torch.where(dist <= gate, dist, torch.full_like(dist, float("inf"))),
+                       torch.full_like(dist, 0.9 * gate))
+    A = _assignments(K)  # [nA, 3]
+    lab = torch.arange(3)
+    per = torch.where(A >= 0, cost[lab, A.clamp(min=0)], torch.full(A.shape, gate, dtype=torch.float64))
+    # an unpredicted hand must lie within arm's reach of the head (predicted or assigned)
+    head_pos = P[HEAD].expand(A.shape[0], 3) if bool(pv[HEAD]) else X_mm[A[:, HEAD].clamp(min=0)]
+    head_known = pv[HEAD] | (A[:, HEAD] >= 0)  # [nA]
+    for hand in (LEFT_HAND, RIGHT_HAND):
+        if not bool(pv[hand]):
+            far = torch.linalg.norm(X_mm[A[:, hand].clamp(min=0)] - head_pos, dim=-1) > \
+                config.max_hand_head_distance_mm
+            per[:, hand] = torch.where((A[:, hand] >= 0) & head_known & far,
+                                       torch.full_like(per[:, hand], float("inf")), per[:, hand])
+    best = A[torch.argmin(per.sum(-1))].clone()
+    if not bool(pv[LEFT_HAND]) and not bool(pv[RIGHT_HAND]):
+        hands = best[1:][best[1:] >= 0]  # image sides decide, as without predictions
+        if hands.numel() == 2:
+            by_u = hands[torch.argsort(uv_left[hands, 0], descending=True)]
+            best[LEFT_HAND], best[RIGHT_HAND] = by_u[0], by_u[1]
+        elif hands.numel() == 1 and best[HEAD] >= 0:
+            best[LEFT_HAND] = best[RIGHT_HAND] = -1
+            best[LEFT_HAND if uv_left[hands[0], 0] > uv_left[best[HEAD], 0] else RIGHT_HAND] = hands[0]
+    return best
+
+
+def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
+                 previous: BlobObservation | None = None,
+                 predicted_mm: torch.Tensor | None = None) -> BlobObservation:
+    """Find, match, triangulate and label the head and hand blobs of a stereo frame.
+
+    Args:
+        skin: ``[2, 1, H, W]`` (or ``[2, H, W]``) skin masks of the left and right image, e.g.
+            ``ImageMaps.skin``.
+        rig: :class:`torchmocap.camera.StereoRig`.
+        config: :class:`BlobConfig`.
+        previous: optional observation of the previous frame; its present rows serve as
+            predictions when ``predicted_mm`` is not given.
+        predicted_mm: optional ``[3, 3]`` predicted head / left hand / right hand (mm, left
+            camera frame), e.g. from the tracker's estimate; takes precedence over ``previous``.
+    Returns:
+        :class:`BlobObservation` (CPU tensors).
+    """
+    if skin.shape[0] != 2:
+        raise ValueError(f"detect_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
+    rig = rig.to(device="cpu", dtype=torch.float64)
+    left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
+    il, ir, X = match_blobs(left, right, rig, config)
+    uv_l, uv_r = left.centroids_px[il], right.centroids_px[ir]  # [K, 2]
+    a_l, a_r = left.areas_px[il], right.areas_px[ir]  # [K]
+    pred, valid = None, None
+    if predicted_mm is not None:
+        pred = torch.as_tensor(predicted_mm).detach().cpu().to(torch.float64)
+    elif previous is not None and bool(previous.present.any()):
+        pred, valid = previous.positions_mm.detach().cpu().to(torch.float64), previous.present.cpu()
+    labels = label_blobs(X, uv_l, 0.5 * (a_l + a_r), config, pred, valid)  # [3]
+    present = labels >= 0
+    k = labels.clamp(min=0)
+    keep = present[:, None].to(torch.float64)
+    if X.shape[0] == 0:  # nothing matched: gather from a dummy row of zeros
+        X, uv_l, uv_r = torch.zeros(1, 3, dtype=torch.float64), torch.zeros(1, 2, dtype=torch.float64), \
+            torch.zeros(1, 2, dtype=torch.float64)
+        a_l, a_r = torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64)
+    positions = X[k] * keep
+    centroids = torch.stack((uv_l[k], uv_r[k]), dim=1) * keep[:, :, None]  # [3, 2, 2]
+    areas = torch.stack((a_l[k], a_r[k]), dim=1) * keep  # [3, 2]
+    return BlobObservation(positions.to(torch.float32), present, centroids.to(torch.float32),
+                           areas.to(torch.float32))
+
+
+class BlobDetector:
+    """``BlobDetector(config, rig)(skin, previous=None, predicted_mm=None) -> BlobObservation``.
+
+    A thin stateful wrapper of :func:`detect_blobs` that keeps a float64 CPU copy of the rig.
+    Args:
+        config: :class:`BlobConfig`.
+        rig: :class:`torchmocap.camera.StereoRig`.
+    """
+
+    def __init__(self, config: BlobConfig | None, rig):
+        self.config = BlobConfig() if config is None else config
+        self.rig = rig.to(device="cpu", dtype=torch.float64)
+
+    def __call__(self, skin, previous: BlobObservation | None = None,
+                 predicted_mm: torch.Tensor | None = None) -> BlobObservation:
+        return detect_blobs(skin, self.rig, self.config, previous, predicted_mm)
