@@ -47,6 +47,7 @@ __all__ = [
     "CueStudyConfig",
     "Observation",
     "make_observation",
+    "region_prefix_sums",
     "sample_row",
     "log_likelihood_g",
     "log_likelihood_r",
@@ -117,12 +118,20 @@ def make_observation(cfg: CueStudyConfig) -> Observation:
     ).view(-1)
     gradient = spread / spread.max()
     c = float((fg * i).sum() / fg.sum())
-    # background indicator b = 1 - r with one padding pixel (b = 1 beyond the row's end)
-    b = torch.cat([1.0 - fg, fg.new_ones(1)])
+    return Observation(fg, gradient, c, region_prefix_sums(fg))
+
+
+def region_prefix_sums(foreground: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Prefix sums of ``b^2`` and ``b_i b_{i+1}`` for ``b = 1 - foreground[W]``.
+
+    One padding pixel with ``b = 1`` (background) is appended past the row's end. Returns
+    ``([W + 2], [W + 1])`` with ``P[n] = sum_{i < n}``.
+    """
+    b = torch.cat([1.0 - foreground, foreground.new_ones(1)])
     zero = b.new_zeros(1)
-    p_bb = torch.cat([zero, torch.cumsum(b * b, 0)])  # sum_{i<n} b_i^2
-    p_cross = torch.cat([zero, torch.cumsum(b[:-1] * b[1:], 0)])  # sum_{i<n} b_i b_{i+1}
-    return Observation(fg, gradient, c, (p_bb, p_cross))
+    p_bb = torch.cat([zero, torch.cumsum(b * b, 0)])
+    p_cross = torch.cat([zero, torch.cumsum(b[:-1] * b[1:], 0)])
+    return p_bb, p_cross
 
 
 def sample_row(row: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
