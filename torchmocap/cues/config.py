@@ -95,8 +95,9 @@ class CueConfig:
     so the edge cue spans 22 nats between 'no edge anywhere' and 'edge everywhere', and a
     particle whose mean g is 0.1 better gains 2.2 nats (x9 weight): sharp enough to pull 1000
     particles onto the silhouette, flat enough that the weights of one generation do not
-    collapse onto a single particle. (The paper's 1-D study used sqrt(5) on a different,
-    unnormalised scale; its value is not transferable.)"""
+    collapse onto a single particle. With ``per_camera`` the cameras' terms add, so a stereo
+    pair spans twice that. (The paper's 1-D study used sqrt(5) on a different, unnormalised
+    scale; its value is not transferable.)"""
 
     sigma_r: float = 0.15
     """sigma_r of Eq. 3 (unitless, shirt mask in [0, 1]). Equal to sigma_g, as in the paper's

@@ -1,0 +1,44 @@
+"""Likelihood cues of the paper (Eq. 1-10), batched over particles and cameras.
+
+Pure torch; the cues know nothing of files or bodies. Every cue returns a log-likelihood (the
+exponent of the paper's equation, up to a constant) of shape ``[N]``.
+"""
+
+from .config import CueConfig, EDGE_TERMS, KNOWN_TERMS, LIKELIHOOD_ALIASES, parse_likelihood
+from .distance import log_p_distance, log_p_distance_missing
+from .edge import (
+    log_p_edge_sad,
+    log_p_edge_search,
+    log_p_edge_ssd,
+    masked_mean,
+    pixels_to_grid,
+    sample_grid,
+    sample_map,
+)
+from .fusion import CueInputs, Likelihood, evaluate_log_likelihood, fuse, log_p_eq4, log_p_eq10
+from .region import log_p_region, region_samples
+
+__all__ = [
+    "CueConfig",
+    "CueInputs",
+    "EDGE_TERMS",
+    "KNOWN_TERMS",
+    "LIKELIHOOD_ALIASES",
+    "Likelihood",
+    "evaluate_log_likelihood",
+    "fuse",
+    "log_p_distance",
+    "log_p_distance_missing",
+    "log_p_edge_sad",
+    "log_p_edge_search",
+    "log_p_edge_ssd",
+    "log_p_eq4",
+    "log_p_eq10",
+    "log_p_region",
+    "masked_mean",
+    "parse_likelihood",
+    "pixels_to_grid",
+    "region_samples",
+    "sample_grid",
+    "sample_map",
+]
