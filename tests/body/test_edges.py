@@ -87,7 +87,7 @@ def test_spacing_and_static_shapes():
     q = model.rest_pose[None].repeat(3, 1)
     q[1, 2] = 1500.0  # closest distance: spacing must stay at or under ~1 px
     q[2, 2] = 5000.0
-    e = sampler(model.forward(q).link_poses)
+    e = sampler(model.forward(q).link_poses, with_normals=True)
     assert e.uv.shape == (3, 2, sampler.num_points, 2) and e.valid.shape == (3, 2, sampler.num_points)
     assert e.part_index.shape == (sampler.num_points,)
     start = 0

@@ -29,8 +29,10 @@ class EdgeSamples:
     """Sampled silhouette edge points for N configurations and C cameras.
 
     Attributes:
-        uv: ``[N, C, P, 2]`` pixels (distorted, pixel centres at integers).
-        normal: ``[N, C, P, 2]`` unit image normals of the projected contour lines.
+        uv: ``[N, C, P, 2]`` pixels (distorted, pixel centres at integers); a transposed view
+            of ``[N, C, 2, P]`` storage, since building last-dimension-2 tensors is slow.
+        normal: ``[N, C, P, 2]`` unit image normals of the projected contour lines, or None
+            when not asked for.
         valid: ``[N, C, P]`` bool: in front of the camera and inside the image.
         part_index: ``[P]`` index into ``SilhouetteEdges.part_names`` of each point.
     """
@@ -112,10 +114,12 @@ class SilhouetteEdges(torch.nn.Module):
         """``link_poses [N, L, 4, 4]`` -> contour end points in world ``[N, C, lines, 2, 3]``."""
         R = link_poses[:, self.link_index, :3, :3]  # [N, Pr, 3, 3]
         t = link_poses[:, self.link_index, :3, 3]
-        A = (R @ self.a[:, :, None])[..., 0] + t
-        B = (R @ self.b[:, :, None])[..., 0] + t
-        e1 = (R @ self.e1[:, :, None])[..., 0]
-        e2 = (R @ self.e2[:, :, None])[..., 0]
+        # R @ v for tiny 3-vectors: elementwise products beat batched 3x3 matmuls on the CPU
+        rot = lambda v: (R * v[None, :, None, :]).sum(-1)  # noqa: E731
+        A = rot(self.a) + t
+        B = rot(self.b) + t
+        e1 = rot(self.e1)
+        e2 = rot(self.e2)
         M = 0.5 * (A + B)
         w = self.centers[:, None, :] - M[:, None]  # [N, C, Pr, 3]
         w1 = (w * e1[:, None]).sum(-1)
@@ -134,31 +138,39 @@ class SilhouetteEdges(torch.nn.Module):
         N, C = ends.shape[:2]
         return ends.reshape(N, C, -1, 2, 3)
 
-    def forward(self, link_poses: torch.Tensor) -> EdgeSamples:
-        """``link_poses [N, L, 4, 4]`` (T_world_link) -> ``EdgeSamples`` with P = ``num_points``."""
+    def forward(self, link_poses: torch.Tensor, with_normals: bool = False) -> EdgeSamples:
+        """``link_poses [N, L, 4, 4]`` (T_world_link) -> ``EdgeSamples`` with P = ``num_points``.
+
+        Image normals are computed only when ``with_normals`` (the Eq. 1 search needs them).
+        """
         ends = self.contour_endpoints(link_poses)  # [N, C, lines, 2, 3]
         N, C = ends.shape[:2]
-        Xc = ends @ self.R_cam[None, :, None].transpose(-1, -2) + self.t_cam[None, :, None, None]
-        z = Xc[..., 2]  # [N, C, lines, 2]
-        xy = Xc[..., :2] / z.clamp(min=self.min_depth_mm)[..., None]
-        # [N, C, 2(xy), 2 * lines] @ [2 * lines, P] -> [N, C, 2, P]
-        pts = xy.reshape(N, C, -1, 2).transpose(-1, -2) @ self.weights
-        pts = pts.transpose(-1, -2)  # [N, C, P, 2]
-        if self.has_distortion:
-            pts = torch.stack([distort_normalized(pts[:, c], self.dist[c]) for c in range(C)], dim=1)
-        K = self.K[None, :, None]  # [1, C, 1, 3, 3]
-        u = K[..., 0, 0] * pts[..., 0] + K[..., 0, 2]
-        v = K[..., 1, 1] * pts[..., 1] + K[..., 1, 2]
-        uv = torch.stack((u, v), dim=-1)
-
-        line = self.line_of_point
-        # image normal of each contour line: its normalised direction scaled by the focal lengths
-        d = (xy[..., 1, :] - xy[..., 0, :]) * torch.stack((self.K[:, 0, 0], self.K[:, 1, 1]), -1)[None, :, None]
-        n = torch.stack((-d[..., 1], d[..., 0]), dim=-1)
-        n = n / torch.linalg.norm(n, dim=-1, keepdim=True).clamp(min=1e-9)
-        normal = n[:, :, line]  # [N, C, P, 2]
-
-        in_front = (z > self.min_depth_mm).all(dim=-1)[:, :, line]  # [N, C, P]
-        size = self.image_size[None, :, None]
-        inside = ((uv >= -0.5) & (uv <= size - 0.5)).all(dim=-1)
-        return EdgeSamples(uv, normal, in_front & inside, self.part_index)
+        flat = ends.reshape(N, C, -1, 3)  # [N, C, 2 * lines, 3]: start, end of each line
+        Xc = flat @ self.R_cam.transpose(-1, -2) + self.t_cam[:, None]
+        z = Xc[..., 2:]
+        xy = Xc[..., :2] / z.clamp(min=self.min_depth_mm)
+        # A line with an end behind the camera is moved far outside the image, so the one
+        # inside-the-image test below also masks it (no per-point gather of a depth mask).
+        behind = (z <= self.min_depth_mm).reshape(N, C, -1, 2).any(-1, keepdim=True)  # [N, C, lines, 1]
+        behind = behind.repeat_interleave(2, dim=2)  # per end point
+        xy = torch.where(behind, torch.full_like(xy, 1e6), xy)
+        f = torch.stack((self.K[:, 0, 0], self.K[:, 1, 1]), -1)[None, :, None]  # [1, C, 1, 2]
+        c = self.K[:, :2, 2][None, :, None]
+        # [N, C, 2(xy), 2 * lines] @ [2 * lines, P]: one GEMM over all particles and cameras
+        if self.has_distortion:  # lines are lines in undistorted normalised coordinates
+            pts = (xy.transpose(-1, -2) @ self.weights).transpose(-1, -2)  # [N, C, P, 2]
+            pts = torch.stack([distort_normalized(pts[:, k], self.dist[k]) for k in range(C)], dim=1)
+            uv_t = (pts * f + c).transpose(-1, -2)
+        else:  # the pixel map is affine and the weights sum to 1: map the end points first
+            uv_t = (xy * f + c).transpose(-1, -2) @ self.weights  # [N, C, 2, P]
+        u, v = uv_t[:, :, 0], uv_t[:, :, 1]
+        W, H = self.image_size[:, 0][None, :, None], self.image_size[:, 1][None, :, None]
+        valid = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
+        uv = uv_t.transpose(-1, -2)  # [N, C, P, 2] view (channels-first storage)
+        normal = None
+        if with_normals:
+            d = (xy[..., 1::2, :] - xy[..., 0::2, :]) * f  # [N, C, lines, 2]
+            n = torch.stack((-d[..., 1], d[..., 0]), dim=-1)
+            n = n / torch.linalg.norm(n, dim=-1, keepdim=True).clamp(min=1e-9)
+            normal = n[:, :, self.line_of_point]
+        return EdgeSamples(uv, normal, valid, self.part_index)

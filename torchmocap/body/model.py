@@ -119,8 +119,8 @@ class BodyModel(torch.nn.Module):
                                   rig.to(dtype=torch.float64), spacing_px, min_distance_mm)
         return sampler.to(self.lower.device)
 
-    def edges(self, q_or_pose, rig: StereoRig, spacing_px: float = 1.0) -> EdgeSamples:
+    def edges(self, q_or_pose, rig: StereoRig, spacing_px: float = 1.0, with_normals: bool = True) -> EdgeSamples:
         """Silhouette edges of the shirt parts, ``[N, C, P, 2]`` (convenience; build a sampler once
         with ``edge_sampler`` on the hot path)."""
         pose = q_or_pose if isinstance(q_or_pose, BodyPose) else self.forward(q_or_pose)
-        return self.edge_sampler(rig, spacing_px)(pose.link_poses)
+        return self.edge_sampler(rig, spacing_px)(pose.link_poses, with_normals)
