@@ -126,25 +126,37 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...k,...k->...", a, b)
 
 
-def _round_cone_hit(o, d, pb, ra, rb):
-    """First hit of rays with the round cone from the ORIGIN to ``pb`` (radii ra, rb).
+def _dot_rays(d: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """``d [..., 3] . o`` for per-camera vectors ``o [C, 1, 1, 3]`` (or one ``[3]``), by matmul."""
+    o = np.asarray(o)
+    if o.ndim == 1:
+        return d @ o
+    if o.ndim == 4 and d.ndim == 4 and o.shape[1:3] == (1, 1):
+        return (d @ o.reshape(o.shape[0], 1, 3, 1))[..., 0]
+    return _dot(d, o)
 
-    The convex hull of the spheres (0, ra) and (pb, rb); analytic (lateral cone + two caps).
+
+def _round_cone_t(o, d, pb, ra, rb):
+    """Ray distance of the first hit of rays with the round cone from the ORIGIN to ``pb``.
+
+    The round cone is the convex hull of the spheres (0, ra) and (pb, rb) (equivalently the
+    union of the spheres with linearly interpolated centre and radius). Analytic: the lateral
+    cone surface, else the nearer of the two end spheres.
     Args:
-        o: ``[..., 3]`` ray origins (broadcastable to d), d: ``[..., 3]`` unit directions.
+        o: ``[..., 3]`` ray origins (``[C, 1, 1, 3]`` per camera, or ``[3]``), d: ``[..., 3]``
+            unit directions.
     Returns:
-        ``(t [...], n [...,3])``: ray distance (inf on a miss) and unit outward normals.
+        ``t [...]`` (inf on a miss or behind the origin).
     """
     ba = pb
-    oa = o
     ob = o - pb
     rr = ra - rb
     m0 = float(ba @ ba)
-    m1 = oa @ ba
+    m1 = o @ ba
     m2 = d @ ba
-    m3 = _dot(d, oa)
-    m5 = _dot(oa, oa)
-    m6 = _dot(d, ob)
+    m3 = _dot_rays(d, o)
+    m5 = _dot(o, o)
+    m6 = _dot_rays(d, ob)
     m7 = _dot(ob, ob)
     d2 = m0 - rr * rr
     k2 = d2 - m2 * m2
@@ -152,27 +164,44 @@ def _round_cone_hit(o, d, pb, ra, rb):
     k0 = d2 * m5 - m1 * m1 + m1 * rr * ra * 2.0 - m0 * ra * ra
     h = k1 * k1 - k0 * k2
     with np.errstate(invalid="ignore", divide="ignore"):
-        sq = np.sqrt(np.maximum(h, 0.0))
-        t_body = (-sq - k1) / k2
+        t_body = (-np.sqrt(np.maximum(h, 0.0)) - k1) / k2
         y = m1 - ra * rr + t_body * m2
         body = (h >= 0) & (y > 0) & (y < d2) & (k2 > 1e-12)
         h1 = m3 * m3 - m5 + ra * ra
         h2 = m6 * m6 - m7 + rb * rb
         t1 = np.where(h1 > 0, -m3 - np.sqrt(np.maximum(h1, 0)), np.inf)
         t2 = np.where(h2 > 0, -m6 - np.sqrt(np.maximum(h2, 0)), np.inf)
-    cap2 = t2 < t1
-    t = np.where(body, t_body, np.where(cap2, t2, t1))
-    t = np.where(t > 0, t, np.inf)
-    p = o + np.where(np.isfinite(t), t, 0.0)[..., None] * d
-    with np.errstate(invalid="ignore"):
-        n_body = d2 * p - ba * (m1 - ra * rr + t * m2)[..., None]
-        n_cap = np.where(cap2[..., None], p - pb, p)
-    n = _normalize(np.where(body[..., None], n_body, n_cap))
-    return t, n
+    t = np.where(body, t_body, np.minimum(t1, t2))
+    return np.where(t > 0, t, np.inf)
+
+
+def _round_cone_normal(p, pb, ra, rb):
+    """Outward unit normals ``[..., 3]`` at surface points ``p`` of the round cone (0, pb)."""
+    rr = ra - rb
+    d2 = float(pb @ pb) - rr * rr
+    y = p @ pb - ra * rr
+    n_body = d2 * p - pb * y[..., None]
+    n_cap = np.where((y >= d2)[..., None], p - pb, p)
+    body = (y > 0) & (y < d2)
+    return _normalize(np.where(body[..., None], n_body, n_cap))
+
+
+class _Primitive:
+    """Shared interface: ``hit_distance(o, d) -> t``, ``surface(p) -> (n, albedo, part)``."""
+
+    shader = None
+
+    def intersect(self, o, d):
+        """Convenience (tests): ``(t [...], n [..., 3], albedo [..., 3], part [...])``; n, albedo
+        and part are only meaningful where t is finite."""
+        t = self.hit_distance(o, d)
+        p = o + np.where(np.isfinite(t), t, 0.0)[..., None] * d
+        n, alb, part = self.surface(p)
+        return t, n, np.broadcast_to(alb, p.shape), np.broadcast_to(part, t.shape)
 
 
 @dataclass
-class RoundCone:
+class RoundCone(_Primitive):
     """A tapered capsule from ``a`` (radius ``ra``) to ``b`` (radius ``rb``), world frame, mm.
 
     ``warp`` [3,3] (optional) maps world offsets from ``a`` into a space where the shape is a
@@ -192,33 +221,39 @@ class RoundCone:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         a, b = np.asarray(self.a, float), np.asarray(self.b, float)
         r = max(self.ra, self.rb)
-        if self.warp is not None:  # warps used here only shrink; bound by the largest stretch
+        if self.warp is not None:  # bound by the largest stretch of the inverse warp
             r *= max(1.0, 1.0 / np.linalg.svd(self.warp, compute_uv=False).min())
-        lo = np.minimum(a - r, b - r)
-        hi = np.maximum(a + r, b + r)
-        return lo, hi
+        return np.minimum(a - r, b - r), np.maximum(a + r, b + r)
 
-    def intersect(self, o, d):
+    def hit_distance(self, o, d):
         a = np.asarray(self.a, float)
         if self.warp is None:
-            t, n = _round_cone_hit(o - a, d, np.asarray(self.b, float) - a, self.ra, self.rb)
+            t = _round_cone_t(o - a, d, np.asarray(self.b, float) - a, self.ra, self.rb)
         else:
             W = self.warp
-            oq = (o - a) @ W.T
             dq = d @ W.T
             L = np.linalg.norm(dq, axis=-1)
-            tq, nq = _round_cone_hit(oq, dq / L[..., None], W @ (np.asarray(self.b, float) - a), self.ra, self.rb)
-            t = tq / L
-            n = _normalize(nq @ W)
+            t = _round_cone_t((o - a) @ W.T, dq / L[..., None], W @ (np.asarray(self.b, float) - a),
+                              self.ra, self.rb) / L
         if self.clip is not None:
-            cn, c = self.clip
-            p = o + np.where(np.isfinite(t), t, 0.0)[..., None] * d
-            t = np.where(p @ np.asarray(cn, float) >= c, t, np.inf)
-        return t, n, None
+            cn, c = np.asarray(self.clip[0], float), float(self.clip[1])
+            with np.errstate(invalid="ignore"):
+                side = o @ cn + np.where(np.isfinite(t), t, 0.0) * (d @ cn)
+            t = np.where(side >= c, t, np.inf)
+        return t
+
+    def surface(self, p):
+        a = np.asarray(self.a, float)
+        if self.warp is None:
+            n = _round_cone_normal(p - a, np.asarray(self.b, float) - a, self.ra, self.rb)
+        else:
+            W = self.warp
+            n = _normalize(_round_cone_normal((p - a) @ W.T, W @ (np.asarray(self.b, float) - a), self.ra, self.rb) @ W)
+        return n, self.albedo, self.part
 
 
 @dataclass
-class Ellipsoid:
+class Ellipsoid(_Primitive):
     """An ellipsoid: ``center`` [3], ``axes`` [3,3] (columns: unit local axes in the world),
     semi-axes ``radii`` [3] (mm).
 
@@ -240,22 +275,33 @@ class Ellipsoid:
         ext = np.abs(np.asarray(self.axes, float)) @ np.asarray(self.radii, float)
         return c - ext, c + ext
 
-    def intersect(self, o, d):
-        M = (np.asarray(self.axes, float) / np.asarray(self.radii, float)).T  # local = M (p - c)
+    def _M(self):
+        return (np.asarray(self.axes, float) / np.asarray(self.radii, float)).T  # local = M (p - c)
+
+    def hit_distance(self, o, d):
+        M = self._M()
         ol = (o - np.asarray(self.center, float)) @ M.T
         dl = d @ M.T
         A = _dot(dl, dl)
-        B = _dot(dl, ol)
+        B = _dot_rays(dl, ol)
         Cc = _dot(ol, ol) - 1.0
         disc = B * B - A * Cc
         with np.errstate(invalid="ignore"):
             t = (-B - np.sqrt(np.maximum(disc, 0.0))) / A
         t = np.where((disc >= 0) & (t > 0), t, np.inf)
-        u = ol + np.where(np.isfinite(t), t, 0.0)[..., None] * dl  # on the unit sphere
         if self.keep is not None:
+            u = ol + np.where(np.isfinite(t), t, 0.0)[..., None] * dl
             t = np.where(self.keep(u), t, np.inf)
+        return t
+
+    def surface(self, p):
+        M = self._M()
+        u = (p - np.asarray(self.center, float)) @ M.T
         n = _normalize(u @ M)
-        return t, n, u
+        if self.shader is not None:
+            alb, part = self.shader(u)
+            return n, alb, part
+        return n, self.albedo, self.part
 
 
 # ---------------------------------------------------------------------------------------------
@@ -591,6 +637,8 @@ class StereoRenderer:
         self._row_lo, self._row_hi = slope_y.min(2), slope_y.max(2)  # [C, H]
         self._cache_key = None
         self._cache = None
+        self._bg_shaded_key = None
+        self._bg_shaded = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -602,7 +650,7 @@ class StereoRenderer:
             R = T_cam_world[:, :3, :3]
             t = T_cam_world[:, :3, 3]
             o = -np.einsum("cji,cj->ci", R, t)  # centres: -R^T t
-            d = np.einsum("chwj,cji->chwi", self.rays_cam, R)  # R^T d
+            d = np.stack([self.rays_cam[c] @ R[c] for c in range(R.shape[0])])  # R^T d
             bg = self.backdrop.sample(o, d)
             self._cache_key, self._cache = key, (o, d, bg)
         return self._cache
@@ -641,39 +689,50 @@ class StereoRenderer:
         T = np.asarray(T_cam_world, dtype=np.float64)
         o, d, (bg_albedo, bg_floor, bg_t) = self._world_rays(T)
         C, Hs, Ws, _ = d.shape
-        tbuf = bg_t.copy()
-        part = np.full((C, Hs, Ws), -1, np.int16)
-        normal = np.zeros((C, Hs, Ws, 3), np.float32)
-        albedo = bg_albedo.copy()
-        normal[..., 2] = np.where(bg_floor == 0, -1.0, 0.0)
-        normal[..., 1] = np.where(bg_floor == 1, -1.0, 0.0)
-        oc = o[:, None, None, :]
+        l = _normalize(np.asarray(light.direction, dtype=np.float64)).astype(np.float32)
+        tint = np.asarray(light.color, np.float32) * 255.0
+        bg_key = (l.tobytes(), float(light.ambient), float(light.diffuse), tint.tobytes())
+        if self._bg_shaded_key != (self._cache_key, bg_key):
+            n_bg = np.where(bg_floor[..., None] == 1, np.float32([0, -1, 0]), np.float32([0, 0, -1]))
+            shade = light.ambient + light.diffuse * np.maximum(n_bg @ l, 0.0)
+            self._bg_shaded = (bg_albedo * shade[..., None] * tint).astype(np.float32)
+            self._bg_shaded_key = (self._cache_key, bg_key)
+        # pixel rectangles of every primitive, and their union: only that region is shaded
+        rects = []
         for prim in primitives:
             lo, hi = prim.bounds()
             rect = self._pixel_rect(lo, hi, T)
-            if rect is None:
-                continue
-            x0, x1, y0, y1 = rect
-            ds = d[:, y0:y1, x0:x1]
-            t, n, u = prim.intersect(oc, ds)
-            tb = tbuf[:, y0:y1, x0:x1]
-            better = t < tb
-            if not better.any():
-                continue
-            idx = np.nonzero(better)
-            tb[idx] = t[idx]
-            normal[:, y0:y1, x0:x1][idx] = n[idx]
-            if getattr(prim, "shader", None) is not None:
-                alb, prt = prim.shader(u[idx])
-                albedo[:, y0:y1, x0:x1][idx] = alb
-                part[:, y0:y1, x0:x1][idx] = prt
-            else:
-                albedo[:, y0:y1, x0:x1][idx] = prim.albedo
-                part[:, y0:y1, x0:x1][idx] = prim.part
-        l = _normalize(np.asarray(light.direction, dtype=np.float64)).astype(np.float32)
-        shade = light.ambient + light.diffuse * np.maximum(normal @ l, 0.0)
-        rgb = albedo * shade[..., None] * (np.asarray(light.color, np.float32) * 255.0)
-        depth = (tbuf * self.rays_cam[..., 2]).astype(np.float32)  # ray distance -> camera z
+            if rect is not None:
+                rects.append((prim, rect))
+        rgb = self._bg_shaded.copy()
+        tbuf = bg_t.copy()
+        part = np.full((C, Hs, Ws), -1, np.int16)
+        if rects:
+            normal = np.empty((C, Hs, Ws, 3), np.float32)  # valid where hit
+            albedo = np.empty((C, Hs, Ws, 3), np.float32)
+            hit = np.zeros((C, Hs, Ws), bool)
+            oc = o[:, None, None, :]
+            for prim, (x0, x1, y0, y1) in rects:
+                ds = d[:, y0:y1, x0:x1]
+                t = prim.hit_distance(oc, ds)
+                tb = tbuf[:, y0:y1, x0:x1]
+                better = t < tb
+                if not better.any():
+                    continue
+                idx = np.nonzero(better)
+                win = (slice(None), slice(y0, y1), slice(x0, x1))
+                ts = t[idx]
+                tb[idx] = ts
+                p = o[idx[0]] + ts[:, None] * ds[idx]
+                n, alb, prt = prim.surface(p)
+                normal[win][idx] = n
+                albedo[win][idx] = alb
+                part[win][idx] = prt
+                hit[win][idx] = True
+            hi = np.nonzero(hit)
+            shade = light.ambient + light.diffuse * np.maximum(normal[hi] @ l, 0.0)
+            rgb[hi] = albedo[hi] * shade[:, None] * tint
+        depth = tbuf * self.rays_cam[..., 2]  # ray distance -> camera z (float64)
         if self.ss > 1:
             s = self.ss
             H, W = Hs // s, Ws // s
