@@ -29,8 +29,8 @@ class EdgeSamples:
     """Sampled silhouette edge points for N configurations and C cameras.
 
     Attributes:
-        uv: ``[N, C, P, 2]`` pixels (distorted, pixel centres at integers); a transposed view
-            of ``[N, C, 2, P]`` storage, since building last-dimension-2 tensors is slow.
+        uv: ``[N, C, P, 2]`` pixels (distorted, pixel centres at integers); may be a permuted
+            view of ``[P, 2, N, C]`` storage (the fast GEMM layout), not contiguous.
         normal: ``[N, C, P, 2]`` unit image normals of the projected contour lines, or None
             when not asked for.
         valid: ``[N, C, P]`` bool: in front of the camera and inside the image.
@@ -108,6 +108,8 @@ class SilhouetteEdges(torch.nn.Module):
         self.register_buffer("dist", torch.stack([c.dist for c in cams]).float())
         self.has_distortion = bool((self.dist != 0).any())
         self.register_buffer("image_size", torch.tensor([[c.width, c.height] for c in cams], dtype=torch.float32))
+        self.same_image_size = len({(c.width, c.height) for c in cams}) == 1
+        self.image_wh = (float(cams[0].width), float(cams[0].height))
         self.min_depth_mm = 10.0
 
     def contour_endpoints(self, link_poses: torch.Tensor) -> torch.Tensor:
@@ -158,15 +160,22 @@ class SilhouetteEdges(torch.nn.Module):
         c = self.K[:, :2, 2][None, :, None]
         # [N, C, 2(xy), 2 * lines] @ [2 * lines, P]: one GEMM over all particles and cameras
         if self.has_distortion:  # lines are lines in undistorted normalised coordinates
-            pts = (xy.transpose(-1, -2) @ self.weights).transpose(-1, -2)  # [N, C, P, 2]
+            ends = xy.permute(2, 3, 0, 1).reshape(self.weights.shape[0], -1)  # [2*lines, 2*N*C]
+            pts = (self.weights.T @ ends).view(-1, 2, N, C).permute(2, 3, 0, 1)  # [N, C, P, 2]
             pts = torch.stack([distort_normalized(pts[:, k], self.dist[k]) for k in range(C)], dim=1)
-            uv_t = (pts * f + c).transpose(-1, -2)
+            uv_pxnc = (pts * f + c).permute(2, 3, 0, 1)  # [P, 2, N, C]
         else:  # the pixel map is affine and the weights sum to 1: map the end points first
-            uv_t = (xy * f + c).transpose(-1, -2) @ self.weights  # [N, C, 2, P]
-        u, v = uv_t[:, :, 0], uv_t[:, :, 1]
-        W, H = self.image_size[:, 0][None, :, None], self.image_size[:, 1][None, :, None]
-        valid = (u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)
-        uv = uv_t.transpose(-1, -2)  # [N, C, P, 2] view (channels-first storage)
+            ends = (xy * f + c).permute(2, 3, 0, 1).reshape(self.weights.shape[0], -1)  # [2*lines, 2*N*C]
+            # one GEMM [P, 2*lines] @ [2*lines, 2*N*C]; this orientation ran 4x faster than
+            # [N*C*2, 2*lines] @ [2*lines, P] with MKL, and leaves u and v contiguous
+            uv_pxnc = (self.weights.T @ ends).view(-1, 2, N, C)  # [P, 2, N, C]
+        u, v = uv_pxnc[:, 0], uv_pxnc[:, 1]  # [P, N, C]
+        if self.same_image_size:  # scalar bounds: much faster than broadcast tensor compares
+            W, H = self.image_wh
+        else:
+            W, H = self.image_size[:, 0], self.image_size[:, 1]
+        valid = ((u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)).permute(1, 2, 0)  # [N, C, P]
+        uv = uv_pxnc.permute(2, 3, 0, 1)  # [N, C, P, 2] view
         normal = None
         if with_normals:
             d = (xy[..., 1::2, :] - xy[..., 0::2, :]) * f  # [N, C, lines, 2]
@@ -174,3 +183,25 @@ class SilhouetteEdges(torch.nn.Module):
             n = n / torch.linalg.norm(n, dim=-1, keepdim=True).clamp(min=1e-9)
             normal = n[:, :, self.line_of_point]
         return EdgeSamples(uv, normal, valid, self.part_index)
+
+    def part_axes(self, link_poses: torch.Tensor):
+        """Projected axes of the parts, for region samples (Eq. 3).
+
+        Returns:
+            ``(a_uv [N, C, Pr, 2], b_uv [N, C, Pr, 2], half_width_px [N, C, Pr])``; the half
+            width is the mean lateral radius over the mean depth of the two ends times the focal
+            length (points behind the camera get a zero width).
+        """
+        R = link_poses[:, self.link_index, :3, :3]
+        t = link_poses[:, self.link_index, :3, 3]
+        rot = lambda v: (R * v[None, :, None, :]).sum(-1)  # noqa: E731
+        ends = torch.stack((rot(self.a) + t, rot(self.b) + t), dim=-2)  # [N, Pr, 2, 3]
+        Xc = ends[:, None] @ self.R_cam[None, :, None].transpose(-1, -2) + self.t_cam[None, :, None, None]
+        z = Xc[..., 2:]
+        xy = Xc[..., :2] / z.clamp(min=self.min_depth_mm)
+        f = torch.stack((self.K[:, 0, 0], self.K[:, 1, 1]), -1)[None, :, None, None]
+        uv = xy * f + self.K[:, :2, 2][None, :, None, None]  # [N, C, Pr, 2, 2] (no distortion: axes only)
+        depth = z[..., 0].mean(-1)
+        radius = 0.5 * (self.radii_a[:, 0] + self.radii_b[:, 0])
+        half = torch.where(depth > self.min_depth_mm, radius * f[..., 0, 0] / depth.clamp(min=self.min_depth_mm), 0.0)
+        return uv[..., 0, :], uv[..., 1, :], half
