@@ -13,11 +13,12 @@ The binary edge image is thus a 2-pixel-wide line centred on the true boundary (
 foreground and the first background pixel), unbiased for the bilinear sampling of the edge cue.
 
 Remapping to [0, 1]. After spreading, the map is divided by the value that the spread binary
-edge image takes on a straight horizontal or vertical boundary (``g[0] + g[1]`` of the
-normalised 1D Gaussian ``g``, see :func:`straight_edge_peak`) and clamped to 1. So a straight
-silhouette boundary reads exactly 1 on its two boundary pixels and falls off as a Gaussian
-profile away from it; corners, diagonal staircases and thin structures (denser edge pixels)
-saturate at 1; pixels farther than ``spread_kernel // 2 + 1`` from any boundary read 0.
+edge image takes on a straight horizontal or vertical boundary, ``g(0) + g(1)`` (centre tap plus
+its neighbour of the normalised 1D Gaussian ``g``, see :func:`straight_edge_peak`), and clamped
+to 1. So a straight silhouette boundary reads 1 (to float32 rounding) on its two boundary pixels
+and falls off as a Gaussian profile away from it; corners, diagonal staircases and thin
+structures (denser edge pixels) saturate at 1; pixels more than ``spread_kernel // 2`` pixels
+(per axis) from every edge pixel read exactly 0.
 """
 
 from __future__ import annotations
@@ -194,15 +195,16 @@ def _image_maps_cv_one(rgb: np.ndarray, config: ImagingConfig):
         rgb *= 1.0 / 255.0
     if k > 1:
         rgb = cv2.GaussianBlur(rgb, (k, k), s, sigmaY=s, borderType=cv2.BORDER_REFLECT_101)
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)  # float32: H in degrees [0, 360), S, V in [0, 1]
-    hue, s_hsv, v = cv2.split(hsv)
+    hsi = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)  # float32: H in degrees [0, 360), S, V in [0, 1]
+    hue, s_hsv, v = hsi[..., 0], hsi[..., 1], hsi[..., 2]  # views (cv2.split is slower)
     intensity = cv2.transform(rgb, _THIRDS)  # (R + G + B) / 3
     min_rgb = v - s_hsv * v  # S_hsv = (V - min) / V
     sat = 1.0 - min_rgb / np.maximum(intensity, 1e-8)
     sat[intensity <= 1e-8] = 0.0
     np.clip(sat, 0.0, 1.0, out=sat)
     hue[hue >= 360.0] = 0.0
-    hsi = cv2.merge((hue, sat, intensity))
+    hsi[..., 1] = sat  # turn HSV into HSI in place: H stays, S and I replace S_hsv and V
+    hsi[..., 2] = intensity
     shirt = _in_range_cv(hsi, config.shirt_hsi)
     skin = _in_range_cv(hsi, config.skin_hsi)
     edges = cv2.morphologyEx(shirt, cv2.MORPH_GRADIENT, _CROSS)  # 4-neighbour boundary, 0/255
