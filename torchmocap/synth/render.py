@@ -333,28 +333,34 @@ class Backdrop:
         import cv2
 
         C, H, W, _ = d.shape
-        oo = o[:, None, None, :]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_wall = (self.wall_z_mm - oo[..., 2]) / d[..., 2]
-        t_wall = np.where(t_wall > 0, t_wall, 1e9)
-        if self.floor_y_mm is not None:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_floor = (self.floor_y_mm - oo[..., 1]) / d[..., 1]
-            floor = (d[..., 1] > 1e-9) & (t_floor > 0) & (t_floor < t_wall)
-        else:
-            t_floor = t_wall
-            floor = np.zeros(t_wall.shape, bool)
         albedo = np.empty((C, H, W, 3), np.float32)
+        kind = np.zeros((C, H, W), np.int8)
+        dist = np.empty((C, H, W), np.float64)
         for c in range(C):
-            pw = oo[c] + t_wall[c][..., None] * d[c]
-            albedo[c] = self._lookup(self.wall_texture, self.wall_rgb, pw[..., 0], pw[..., 1],
+            ox, oy, oz = (float(v) for v in o[c])
+            dx, dy, dz = d[c, ..., 0], d[c, ..., 1], d[c, ..., 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_wall = (self.wall_z_mm - oz) / dz
+            t_wall[~(t_wall > 0)] = 1e9
+            albedo[c] = self._lookup(self.wall_texture, self.wall_rgb, ox + t_wall * dx, oy + t_wall * dy,
                                      self.wall_origin_mm, self.wall_mm_per_texel)
-            if floor[c].any():
-                pf = oo[c] + np.where(floor[c], t_floor[c], 0.0)[..., None] * d[c]
-                fa = self._lookup(self.floor_texture, self.floor_rgb, pf[..., 0], pf[..., 2],
+            dist[c] = t_wall
+            if self.floor_y_mm is None:
+                continue
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_floor = (self.floor_y_mm - oy) / dy
+            floor = (dy > 1e-9) & (t_floor > 0) & (t_floor < t_wall)
+            if floor.any():
+                rows = np.nonzero(floor.any(axis=1))[0]
+                r0, r1 = int(rows[0]), int(rows[-1]) + 1  # the floor is seen in these rows
+                tf = np.where(floor[r0:r1], t_floor[r0:r1], 0.0)
+                fa = self._lookup(self.floor_texture, self.floor_rgb, ox + tf * dx[r0:r1], oz + tf * dz[r0:r1],
                                   self.floor_origin_mm, self.floor_mm_per_texel)
-                albedo[c] = np.where(floor[c][..., None], fa, albedo[c])
-        return albedo, floor.astype(np.int8), np.where(floor, t_floor, t_wall)
+                m = floor[r0:r1]
+                albedo[c, r0:r1][m] = fa[m]
+                kind[c, r0:r1][m] = 1
+                dist[c, r0:r1][m] = tf[m]
+        return albedo, kind, dist
 
     @staticmethod
     def _lookup(tex, rgb, x, y, origin, mm_per_texel):
@@ -362,10 +368,11 @@ class Backdrop:
 
         if tex is None:
             return np.broadcast_to(np.asarray(rgb, np.float32), x.shape + (3,))
-        mu = ((x - origin[0]) / mm_per_texel).astype(np.float32)
-        mv = ((y - origin[1]) / mm_per_texel).astype(np.float32)
+        s = 1.0 / mm_per_texel
+        mu = ((x - origin[0]) * s).astype(np.float32)
+        mv = ((y - origin[1]) * s).astype(np.float32)
         out = cv2.remap(tex, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
-        return out.astype(np.float32) * (1.0 / 255.0)
+        return out.astype(np.float32) * np.float32(1.0 / 255.0)
 
 
 @dataclass(frozen=True)

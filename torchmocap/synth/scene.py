@@ -98,6 +98,7 @@ class SceneConfig:
     gain_mismatch: float = 0.0
     """Per-camera, per-channel colour gain spread (relative)."""
     motion_blur_samples: int = 1
+    """Most body samples over the exposure (motion blur); frames with little motion use fewer."""
     exposure_frames: float = 0.6
     """Exposure time in frame intervals (motion blur spans it, centred on the frame time)."""
     jpeg_quality: int = 0
@@ -114,7 +115,7 @@ class SceneConfig:
             "clean": dict(),
             "cluttered": dict(clutter=True, noise_sigma=1.5),
             "hard": dict(clutter=True, skin_distractors=2, shirt_distractors=1, wall_distractor_patches=3,
-                         lighting_drift=0.18, noise_sigma=4.0, gain_mismatch=0.04, motion_blur_samples=3,
+                         lighting_drift=0.18, noise_sigma=4.0, gain_mismatch=0.03, motion_blur_samples=3,
                          jpeg_quality=80, rig_motion_mm=35.0, rig_motion_deg=1.8),
         }
         if level not in presets:
@@ -292,7 +293,9 @@ def wall_texture(rng, extent_mm, mm_per_texel: float, shirt_rgb, skin_rgb, clutt
             paste(x0, y0, wood(max(w, 2), max(h, 2)))
         elif kind == "beige":
             x0, y0, w, h = rect(rng.uniform(500, 1800), rng.uniform(400, 1500))
-            beige = np.array(skin_rgb, np.float32) * rng.uniform(0.85, 1.08) + rng.normal(0, 6, 3)
+            mix = rng.uniform(0.3, 0.65)  # skin-like, a little paler than skin
+            beige = np.array(skin_rgb, np.float32) * (1 - mix) * rng.uniform(0.9, 1.05) \
+                + np.array((236, 228, 214), np.float32) * mix + rng.normal(0, 5, 3)
             paste(x0, y0, flat(max(w, 2), max(h, 2), np.clip(beige, 0, 255)))
         elif kind == "poster":
             x0, y0, w, h = rect(rng.uniform(300, 800), rng.uniform(400, 1000))
@@ -473,12 +476,26 @@ class Scene:
 
     # -- frames ---------------------------------------------------------------------------
 
+    def blur_samples(self, i: int) -> int:
+        """Body samples over frame i's exposure: enough for ~2 px between samples, at most
+        ``motion_blur_samples`` (1: no motion blur)."""
+        cfg = self.cfg
+        S_max = max(1, int(cfg.motion_blur_samples))
+        if S_max == 1:
+            return 1
+        a = self._interp(self.keypoints, i - 0.5 * cfg.exposure_frames)
+        b = self._interp(self.keypoints, i + 0.5 * cfg.exposure_frames)
+        f = float(self.rig.left.K[0, 0])
+        z = np.maximum(0.5 * (a[:, 2] + b[:, 2]), 100.0)
+        px = float(np.max(np.linalg.norm(b - a, axis=1) * f / z))
+        return int(min(S_max, 1 + math.ceil(px / 2.0)))
+
     def render_frame(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Frame ``i`` -> (left, right) uint8 RGB ``[H, W, 3]``, sensor effects included."""
         import cv2
 
         cfg = self.cfg
-        S = max(1, int(cfg.motion_blur_samples))
+        S = self.blur_samples(i)
         offsets = [0.0] if S == 1 else list(np.linspace(-0.5, 0.5, S) * cfg.exposure_frames)
         acc = None
         # the rig moves slowly: one rig pose and light per frame; the body is sampled over the exposure
@@ -574,10 +591,10 @@ def build_scene(cfg: SceneConfig, motion) -> Scene:
     f = float(cams[0].K[0, 0])
     zmax = float(np.nanmax(kp[..., 2]))
     wall_z = max(zmax + cfg.wall_gap_mm, cfg.subject_distance_mm + 1500.0)
-    if legs is not None:
-        floor_y = float(np.nanpercentile(legs[..., 1], 95)) + 80.0
-    elif motion.T_cam_stage is not None:
+    if motion.T_cam_stage is not None:  # the stage's origin is on the floor
         floor_y = float(np.asarray(motion.T_cam_stage)[1, 3])
+    elif legs is not None:
+        floor_y = float(np.nanpercentile(legs[..., 1], 95)) + 80.0
     else:
         floor_y = float(np.nanmedian(kp[:, 0, 1])) + 0.06 * shape.torso_length + shape.thigh_length \
             + shape.shin_length + 80.0
