@@ -306,3 +306,32 @@ def test_levels_differ_as_described(tmp_path, wave):
     assert gy(imgs["cluttered"]).mean() > 2 * gy(imgs["clean"]).mean()
     with pytest.raises(ValueError, match="unknown scene level"):
         SceneConfig.for_level("medium")
+
+
+def test_config_round_trips_through_meta(clean_seq):
+    import yaml
+    from torchmocap.synth.scene import SceneConfig
+
+    meta = yaml.safe_load((clean_seq / "meta.yaml").read_text())
+    cfg = SceneConfig.from_dict(meta["scene"])
+    assert cfg == SceneConfig.for_level("clean", width=SEQ_W, height=SEQ_H, fps=FPS, seconds=SEQ_N / FPS, seed=0)
+    with pytest.raises(ValueError, match="unknown scene setting"):
+        SceneConfig.from_dict({"colour": 1})
+
+
+def test_make_dataset_cli(tmp_path):
+    import importlib.util
+
+    from torchmocap.io import open_sequence
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "make_dataset.py"
+    spec = importlib.util.spec_from_file_location("make_dataset", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "seq"
+    rc = mod.main(["--motion", "procedural:reach", "--scene", "cluttered", "--seconds", "0.2", "--seed", "4",
+                   "--out", str(out), "--size", "96x72", "--fps", "30", "--contact-sheet", "--quiet"])
+    assert rc == 0
+    seq = open_sequence(out)
+    assert seq.num_frames == 6 and seq.image_size == (96, 72) and (out / "contact_sheet.png").is_file()
+    assert mod.main(["--motion", "procedural:nope", "--out", str(tmp_path / "x"), "--quiet"]) == 2

@@ -122,6 +122,21 @@ class SceneConfig:
             raise ValueError(f"unknown scene level {level!r} (known: {', '.join(SCENE_LEVELS)})")
         return SceneConfig(level=level, **{**presets[level], **overrides})
 
+    @staticmethod
+    def from_dict(data: dict) -> "SceneConfig":
+        """Inverse of :meth:`to_dict` (e.g. ``meta.yaml``'s ``scene``): regenerates a scene.
+
+        Raises:
+            ValueError: naming an unknown key.
+        """
+        from dataclasses import fields
+
+        known = {f.name: f for f in fields(SceneConfig)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ValueError(f"unknown scene setting(s): {', '.join(unknown)}")
+        return SceneConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
     def to_dict(self) -> dict:
         out = {}
         for k, v in asdict(self).items():
@@ -701,7 +716,8 @@ def _fmt(v: float) -> str:
 
 def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: int = 0, out_dir="scene",
                width: int = 320, height: int = 240, fps: float = 30.0, *, motion=None,
-               contact_sheet_frames: int = 0, progress=None, **overrides) -> Path:
+               contact_sheet_frames: int = 0, progress=None, config: SceneConfig | None = None,
+               **overrides) -> Path:
     """Render a synthetic stereo sequence folder (DESIGN.md §5) with ground truth.
 
     Args:
@@ -712,6 +728,9 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
         motion: a preloaded Motion for ``motion_spec`` (skips loading; must match fps).
         contact_sheet_frames: when > 0, also write ``contact_sheet.png`` with that many frames.
         progress: optional callable ``(frame_index, num_frames)``.
+        config: a complete :class:`SceneConfig` (e.g. ``SceneConfig.from_dict(meta["scene"])``
+            to regenerate a folder); then level, seconds, seed, width, height, fps and
+            overrides are ignored.
         overrides: other :class:`SceneConfig` fields.
     Returns:
         the folder's path. Files: calib.yaml, left/NNNNNN.png, right/NNNNNN.png, subject.yaml,
@@ -723,8 +742,11 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
     from ..body import save_subject
     from ..camera import save_calib
 
-    cfg = SceneConfig.for_level(level, width=int(width), height=int(height), fps=float(fps),
-                                seconds=float(seconds), seed=int(seed), **overrides)
+    if config is not None:
+        cfg = config
+    else:
+        cfg = SceneConfig.for_level(level, width=int(width), height=int(height), fps=float(fps),
+                                    seconds=float(seconds), seed=int(seed), **overrides)
     if motion is None:
         motion = _load_motion(motion_spec, cfg)
     elif abs(motion.fps - cfg.fps) > 1e-9:
