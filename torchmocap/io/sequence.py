@@ -290,6 +290,9 @@ class Sequence:
             self._truth_rig = out
         return self._truth_rig
 
+    def __fspath__(self) -> str:
+        return str(self.path)
+
     def close(self) -> None:
         if isinstance(self._source, _Videos):
             self._source.close()
