@@ -137,15 +137,21 @@ class PinholeCamera:
         K_inv = torch.linalg.inv(self.K)
         ones = torch.ones_like(uv[..., :1])
         xy_d = (torch.cat((uv, ones), dim=-1) @ K_inv.T)[..., :2]
+        if not bool((self.dist != 0).any()):
+            return xy_d
         k1, k2, p1, p2, k3, k4, k5, k6 = self.dist.unbind(0)
         xy = xy_d.clone()
-        for _ in range(iterations):
+        for it in range(iterations):
+            previous = xy
             x, y = xy[..., 0], xy[..., 1]
             r2 = x * x + y * y
             icdist = (1 + k4 * r2 + k5 * r2 * r2 + k6 * r2 ** 3) / (1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3)
             dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
             dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
             xy = torch.stack(((xy_d[..., 0] - dx) * icdist, (xy_d[..., 1] - dy) * icdist), dim=-1)
+            # not a hot path (blob centroids, rays): a host check to stop once converged
+            if it % 4 == 3 and float((xy - previous).abs().max()) < 1e-13:
+                break
         eps = 1e-7 if xy.dtype == torch.float64 else 1e-3
         for _ in range(2):  # Newton refinement with a numeric 2x2 Jacobian
             f0 = distort_normalized(xy, self.dist) - xy_d

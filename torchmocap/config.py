@@ -54,11 +54,22 @@ def _positive(key: str, value) -> None:
         raise ConfigError(f"'{key}' must be a positive number, got {value!r}")
 
 
+from .cues.config import CueConfig  # noqa: E402
+from .filters.config import FilterConfig  # noqa: E402
+from .imaging.config import BlobConfig, ImagingConfig  # noqa: E402
+from .tracker_config import TrackerConfig  # noqa: E402
+
+
 @dataclass(frozen=True)
 class TrackConfig:
     """The whole tracker's configuration: one frozen dataclass per pipeline stage."""
 
     body: BodyConfig = field(default_factory=BodyConfig)
+    imaging: ImagingConfig = field(default_factory=ImagingConfig)
+    blobs: BlobConfig = field(default_factory=BlobConfig)
+    cues: CueConfig = field(default_factory=CueConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
 
 def _convert(value, tp, key: str, where: str):

@@ -77,6 +77,9 @@ class BodyModel(torch.nn.Module):
         self.register_buffer("kp_link", torch.tensor([self.link_names.index(k.link) for k in self.spec.keypoints]))
         self.register_buffer("kp_offset", torch.tensor([k.offset(self.subject) for k in self.spec.keypoints]))
         self.register_buffer("blob_index", torch.tensor([self.keypoint_names.index(n) for n in BLOB_JOINTS]))
+        blobs = self.spec.blob_points
+        self.register_buffer("blob_link", torch.tensor([self.link_names.index(k.link) for k in blobs]))
+        self.register_buffer("blob_offset", torch.tensor([k.offset(self.subject) for k in blobs]))
 
     @property
     def D(self) -> int:
@@ -102,6 +105,12 @@ class BodyModel(torch.nn.Module):
         t = link_poses[:, self.kp_link, :3, 3]
         return (R @ self.kp_offset[:, :, None])[..., 0] + t
 
+    def blob_points_from_links(self, link_poses: torch.Tensor) -> torch.Tensor:
+        """``[N, L, 4, 4]`` -> ``[N, 3, 3]`` where the face and hand blobs' centroids sit (mm)."""
+        R = link_poses[:, self.blob_link, :3, :3]
+        t = link_poses[:, self.blob_link, :3, 3]
+        return (R * self.blob_offset[None, :, None, :]).sum(-1) + t
+
     def forward(self, q: torch.Tensor) -> BodyPose:
         """``q [N, D]`` (rad, root translation mm) -> ``BodyPose``. Does not clamp."""
         poses = self.link_poses(q)
@@ -112,9 +121,11 @@ class BodyModel(torch.nn.Module):
         return self.forward(q).keypoints_mm
 
     def edge_sampler(self, rig: StereoRig, spacing_px: float = 1.0, min_distance_mm: float = 1500.0,
-                     garments: tuple[str, ...] = ("shirt",)) -> SilhouetteEdges:
-        """A ``SilhouetteEdges`` for the cone parts covered by ``garments``, on ``rig``'s cameras."""
-        prims = [p for p in self.spec.primitives if p.kind == "cone" and p.garment in garments]
+                     garments: tuple[str, ...] = ("shirt",), parts: tuple[str, ...] | None = None) -> SilhouetteEdges:
+        """A ``SilhouetteEdges`` for the cone parts covered by ``garments`` (optionally only the
+        named ``parts``), on ``rig``'s cameras."""
+        prims = [p for p in self.spec.primitives if p.kind == "cone" and p.garment in garments
+                 and (parts is None or p.name in parts)]
         sampler = SilhouetteEdges(prims, [self.link_names.index(p.link) for p in prims], self.subject,
                                   rig.to(dtype=torch.float64), spacing_px, min_distance_mm)
         return sampler.to(self.lower.device)

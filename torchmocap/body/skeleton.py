@@ -91,6 +91,10 @@ class SkeletonSpec:
     segments: tuple[Segment, ...]
     keypoints: tuple[Keypoint, ...]
     primitives: tuple[Primitive, ...]
+    blob_points: tuple[Keypoint, ...] = ()
+    """Where the skin blobs' triangulated centroids sit on the model (head, left hand, right
+    hand): the head's blob is the face, a little in front of and below the head centre, since
+    hair covers the top and back of the head."""
 
     @property
     def dofs(self) -> tuple[Dof, ...]:
@@ -201,11 +205,21 @@ _UPPER_KEYPOINTS = (
     *_arm_keypoints("right"),
 )
 
+_BLOB_POINTS = (
+    # The centroid of a skin region in each image is about the projection of the centre of the
+    # skin-covered cap (the head's contour passes near its centre plane), so the triangulated
+    # face sits only a little in front of the head centre, and below it (hair covers the top).
+    Keypoint("face", "head", lambda s: (0.15 * s.head_radius, 0.0, s.neck_to_head - 0.3 * s.head_radius)),
+    Keypoint("left_hand", "left_forearm", lambda s: (0.0, 0.0, -s.forearm_length - s.hand_length)),
+    Keypoint("right_hand", "right_forearm", lambda s: (0.0, 0.0, -s.forearm_length - s.hand_length)),
+)
+
 UPPER_BODY_17 = SkeletonSpec(
     "upper17",
     (_root_segment(), _NECK, *_arm_segments("left"), *_arm_segments("right")),
     _UPPER_KEYPOINTS,
     (_TORSO, *_arm_primitives("left"), *_arm_primitives("right"), _HEAD),
+    _BLOB_POINTS,
 )
 
 FULL_BODY_25 = SkeletonSpec(
@@ -213,6 +227,7 @@ FULL_BODY_25 = SkeletonSpec(
     UPPER_BODY_17.segments + (*_leg_segments("left"), *_leg_segments("right")),
     _UPPER_KEYPOINTS + (*_leg_keypoints("left"), *_leg_keypoints("right")),
     UPPER_BODY_17.primitives + (*_leg_primitives("left"), *_leg_primitives("right")),
+    _BLOB_POINTS,
 )
 
 SKELETONS = {spec.name: spec for spec in (UPPER_BODY_17, FULL_BODY_25)}

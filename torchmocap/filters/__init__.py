@@ -45,3 +45,7 @@ __all__ = [
     "step",
     "systematic_resample",
 ]
+
+from .partitioned import partitioned_step  # noqa: E402
+
+__all__ += ["partitioned_step"]

@@ -1,0 +1,59 @@
+"""The tracker end to end on a small rendered scene, and the CLI's outputs and errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from torchmocap.config import TrackConfig, replace_path
+from torchmocap.io import open_sequence
+from torchmocap.metrics import per_frame_error_mm
+from torchmocap.synth.scene import make_scene
+from torchmocap.track import main
+from torchmocap.tracker import Tracker
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    out = tmp_path_factory.mktemp("scene") / "wave"
+    make_scene("procedural:wave", "clean", 1.2, 0, out, width=160, height=120)
+    return out
+
+
+def test_tracker_initialises_itself_and_converges(scene):
+    seq = open_sequence(scene)
+    cfg = replace_path(TrackConfig(), "filter.particles", 300)
+    cfg = replace_path(cfg, "tracker.device", "cpu")
+    tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
+    results = list(tracker.run(seq.frames()))
+    est = np.stack([r.keypoints_mm.numpy() for r in results])
+    err = per_frame_error_mm(est, seq.truth_joints_mm)
+    # no pose given: the first estimate comes from the particle cloud around the face blob
+    assert results[0].state == "init"
+    assert np.median(err[-10:]) < 110.0, err.round()
+    assert err[-10:].mean() < err[:3].mean()
+
+
+def test_cli_writes_outputs_frame_by_frame(scene, tmp_path):
+    out = tmp_path / "run"
+    rc = main([str(scene), "--out", str(out), "--particles", "100", "--max-frames", "6", "--quiet",
+               "--device", "cpu", "--overlay"])
+    assert rc == 0
+    poses = (out / "poses.csv").read_text().strip().splitlines()
+    joints = (out / "joints.csv").read_text().strip().splitlines()
+    assert len(poses) == 1 + 6 and len(joints) == 1 + 6 * 11
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 6 and "mpjpe_mm" in summary["metrics"]
+    assert (out / "config.yaml").exists() and (out / "overlay.mp4").stat().st_size > 0
+
+
+def test_cli_bad_inputs_give_one_clear_error(scene, tmp_path, capsys):
+    missing = tmp_path / "nothing"
+    missing.mkdir()
+    assert main([str(missing), "--out", str(tmp_path / "o1"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "calib" in err and "Traceback" not in err
+    bad_cfg = tmp_path / "bad.yaml"
+    bad_cfg.write_text("filter:\n  particlez: 3\n")
+    assert main([str(scene), "--out", str(tmp_path / "o2"), "--config", str(bad_cfg), "--quiet"]) == 2
+    assert "filter.particlez" in capsys.readouterr().err

@@ -1,0 +1,61 @@
+"""Run outputs (DESIGN.md §5), written frame by frame so nothing computed is lost."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+__all__ = ["RunWriter"]
+
+
+class RunWriter:
+    """Writes ``poses.csv``, ``joints.csv`` (flushed every frame) and, at the end, ``summary.json``.
+
+    Args:
+        out_dir: the output folder (created).
+        dof_names: the model's DOF names (columns of poses.csv).
+        joint_names: the key point names (rows of joints.csv).
+    """
+
+    def __init__(self, out_dir, dof_names, joint_names):
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.joint_names = list(joint_names)
+        self._poses_f = open(self.out / "poses.csv", "w", newline="")
+        self._joints_f = open(self.out / "joints.csv", "w", newline="")
+        self._poses = csv.writer(self._poses_f)
+        self._joints = csv.writer(self._joints_f)
+        self._poses.writerow(["frame", "time_s", *dof_names, "confidence", "state"])
+        self._joints.writerow(["frame", "joint", "x_mm", "y_mm", "z_mm"])
+
+    def write(self, result) -> None:
+        """Append one ``FrameResult`` and flush."""
+        self._poses.writerow([result.index, f"{result.time_s:.6f}", *(f"{v:.6g}" for v in result.q.tolist()),
+                              f"{result.confidence:.4f}", result.state])
+        for name, p in zip(self.joint_names, result.keypoints_mm.tolist()):
+            self._joints.writerow([result.index, name, *(f"{v:.3f}" for v in p)])
+        self._poses_f.flush()
+        self._joints_f.flush()
+
+    def write_summary(self, summary: dict) -> None:
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, (list, tuple)):
+                return [clean(x) for x in v]
+            return v
+        (self.out / "summary.json").write_text(json.dumps(clean(summary), indent=2))
+
+    def close(self) -> None:
+        self._poses_f.close()
+        self._joints_f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

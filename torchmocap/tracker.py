@@ -1,0 +1,330 @@
+"""The tracker: image line -> skin blobs -> batched particle filter over the body's DOFs.
+
+``Tracker(config, rig, subject).run(frames)`` yields one ``FrameResult`` per stereo frame. It
+initialises itself with no pose given: particles are drawn around the pose implied by the head
+blob (or, without one, over the whole field of view) and the distance cue drags the cloud onto
+the person within a few frames (the paper's Fig. 8), helped by a wider, annealed search for the
+first ``tracker.init_frames`` frames. A track whose confidence stays low for
+``tracker.lost_frames`` frames is re-initialised the same way.
+
+Confidence of a frame, in [0, 1]: the mean spread-gradient value under the estimate's edges
+(how well the silhouette fits) times exp(-d^2 / 2 (150 mm)^2) for the mean distance d between
+the estimate's head and hands and the blobs that were seen.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+import numpy as np
+import torch
+
+from .body import BodyModel, SubjectMeasurements
+from .camera import StereoRig
+from .config import ConfigError, TrackConfig
+from .cues import CueInputs, Likelihood, region_samples, sample_map
+from .filters import ParticleFilter, StepResult, partitioned_step
+from .filters.config import FilterConfig
+from .imaging import BlobDetector, BlobObservation, ImageLine
+
+__all__ = ["FrameResult", "Tracker", "resolve_device"]
+
+STAGES = ("imaging", "blobs", "filter", "estimate")
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("tracker.device is 'cuda', but torch sees no CUDA device")
+    return torch.device(name)
+
+
+@dataclass
+class FrameResult:
+    """What the tracker says about one stereo frame (CPU tensors)."""
+
+    index: int
+    time_s: float
+    q: torch.Tensor
+    """``[D]`` the estimated configuration (rad; root translation mm)."""
+    keypoints_mm: torch.Tensor
+    """``[K, 3]`` the estimate's key points in the left camera frame."""
+    confidence: float
+    """In [0, 1]; see the module docstring."""
+    edge_score: float
+    """Mean spread-gradient value under the estimate's silhouette edges, in [0, 1]."""
+    blob_error_mm: float
+    """Mean distance of the estimate's head/hands to the seen blobs (nan when none was seen)."""
+    state: str
+    """``init`` (searching after a (re-)initialisation), ``tracking``, or ``missing`` (no images)."""
+    blobs: BlobObservation
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def confident(self) -> bool:
+        return self.state == "tracking"
+
+
+class Tracker:
+    """Markerless stereo tracker of one person (the paper's system, batched).
+
+    Args:
+        config: the whole configuration (``TrackConfig``).
+        rig: the calibrated stereo rig.
+        subject: body measurements (defaults when None).
+        fps: frame rate of the sequence (scales the motion noise).
+    """
+
+    def __init__(self, config: TrackConfig, rig: StereoRig, subject: SubjectMeasurements | None = None,
+                 fps: float = 30.0):
+        self.config = config
+        self.device = resolve_device(config.tracker.device)
+        self.rig = rig
+        self.fps = float(fps)
+        self.model = BodyModel(subject, config.body.kind, config.body.fk).to(self.device)
+        self.sampler = self.model.edge_sampler(rig, config.body.edge_spacing_px, config.body.min_distance_mm)
+        self.image_line = ImageLine(config.imaging)
+        self.blob_detector = BlobDetector(config.blobs, rig)
+        self.likelihood = Likelihood(config.cues)
+        self.needs_normals = "eq1" in self.likelihood.terms
+        self.needs_region = "eq3" in self.likelihood.terms
+        t = config.tracker
+        sigma = self.model.noise_sigma * (t.reference_fps / self.fps) * t.noise_scale
+        self.filter = ParticleFilter(config.filter, sigma, self.model.lower, self.model.upper)
+        init_cfg = FilterConfig(**{**config.filter.__dict__, "annealing_layers": t.init_annealing_layers})
+        self.init_filter = ParticleFilter(init_cfg, sigma, self.model.lower, self.model.upper)
+        i = self.model.dof_names.index
+        self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
+        self.partitions = self._make_partitions() if t.partitioned else None
+        self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
+        self.N = config.filter.particles
+        self.reset()
+
+    def _make_partitions(self):
+        """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
+        m, b = self.model, self.config.body
+        groups = [
+            ([n for n in m.dof_names if n.startswith(("root_", "neck_"))], ("torso",), 0),
+            ([n for n in m.dof_names if n.startswith("left_") and not n.startswith(("left_hip", "left_knee"))],
+             ("left_upper_arm", "left_forearm"), 1),
+            ([n for n in m.dof_names if n.startswith("right_") and not n.startswith(("right_hip", "right_knee"))],
+             ("right_upper_arm", "right_forearm"), 2),
+        ]
+        out = []
+        for dofs, parts, blob_row in groups:
+            sampler = m.edge_sampler(self.rig, b.edge_spacing_px, b.min_distance_mm, parts=parts)
+            cols = torch.tensor([m.dof_names.index(n) for n in dofs], device=self.device)
+            out.append((cols, sampler, blob_row, sampler.num_points / self.sampler.num_points))
+        return out
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        self.q: torch.Tensor | None = None
+        self.log_w: torch.Tensor | None = None
+        self.frames_since_init = 0
+        self.low_confidence_run = 0
+        self.last_estimate: torch.Tensor | None = None
+        self.last_blobs: BlobObservation | None = None
+        self.reinitialisations = 0
+
+    def initial_particles(self, blobs: BlobObservation) -> torch.Tensor:
+        """``[N, D]`` particles around the pose implied by the head blob (or over the view).
+
+        Upright and roughly facing the camera: the pelvis sits torso_length + neck_to_head below
+        the head centre (the face blob's centroid is a little in front of it).
+        """
+        m, t, g = self.model, self.config.tracker, self.generator
+        N, D = self.N, m.D
+        dev = self.device
+        u = torch.rand(N, D, generator=g, device=dev)
+        q = m.lower + u * (m.upper - m.lower)  # arms and neck anywhere within their limits
+        i = m.dof_names.index
+        q[:, i("neck_yaw"):i("neck_roll") + 1] *= 0.3
+        s = m.subject
+        if bool(blobs.present[0]):
+            head = blobs.positions_mm[0].to(dev)
+            # the blob is the face, a little in front of and below the head centre (body table)
+            face = m.spec.blob_points[0].offset(s)  # in the head frame: x forward, z up
+            pelvis = head + torch.tensor([0.0, s.torso_length + face[2], face[0]], device=dev)
+            q[:, 0:3] = pelvis + t.init_position_sigma_mm * torch.randn(N, 3, generator=g, device=dev)
+        else:  # no head seen: anywhere in the view, 1.5-5 m away
+            z = 1500.0 + 3500.0 * torch.rand(N, generator=g, device=dev)
+            half_w = z * self.rig.width / 2 / float(self.rig.left.K[0, 0])
+            half_h = z * self.rig.height / 2 / float(self.rig.left.K[1, 1])
+            q[:, 0] = (2 * torch.rand(N, generator=g, device=dev) - 1) * half_w * 0.8
+            q[:, 1] = (2 * torch.rand(N, generator=g, device=dev) - 1) * half_h * 0.8 + 300.0
+            q[:, 2] = z
+        q[:, i("root_yaw")] = t.init_yaw_sigma_rad * torch.randn(N, generator=g, device=dev)
+        q[:, i("root_pitch")] = 0.1 * torch.randn(N, generator=g, device=dev)
+        q[:, i("root_roll")] = 0.1 * torch.randn(N, generator=g, device=dev)
+        return m.clamp(q)
+
+    # ------------------------------------------------------------ likelihood
+    def log_prior(self, q: torch.Tensor) -> torch.Tensor:
+        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt."""
+        lean = q[:, self.lean_cols] / self.config.tracker.upright_sigma_rad
+        return -0.5 * (lean * lean).sum(-1)
+
+    def make_log_likelihood(self, maps, blobs: BlobObservation):
+        """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs."""
+        model, sampler = self.model, self.sampler
+        positions = blobs.positions_mm.to(self.device)
+        present = blobs.present.to(self.device)
+
+        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
+            pose = model(q)
+            edges = sampler(pose.link_poses, with_normals=self.needs_normals)
+            region_uv = None
+            if self.needs_region:
+                a, b, half = sampler.part_axes(pose.link_poses)
+                region_uv = region_samples(a, b, half, n_along=8, n_across=3)
+            inputs = CueInputs(
+                maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
+                edge_valid=edges.valid, region_uv=region_uv,
+                model_points_mm=model.blob_points_from_links(pose.link_poses),
+                blob_positions_mm=positions, blob_present=present)
+            return self.likelihood(inputs) + self.log_prior(q)
+
+        return log_likelihood
+
+    def make_partition_factors(self, maps, blobs: BlobObservation):
+        """Per-partition log-factors whose sum is the frame's log-likelihood (up to validity
+        counts): each factor applies the configured cues to its parts' edge points and its blob,
+        with the sigmas rescaled so that the per-point and per-blob weights equal the full
+        likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs)."""
+        import dataclasses
+
+        from .cues import evaluate_log_likelihood
+
+        model, cfg = self.model, self.config.cues
+        positions = blobs.positions_mm.to(self.device)
+        present = blobs.present.to(self.device)
+        n_present = max(1, int(blobs.present.sum()))
+        factors = []
+        for cols, sampler, row, share in self.partitions:
+            scale = share ** -0.5
+            cfg_k = dataclasses.replace(cfg, sigma_g=cfg.sigma_g * scale, sigma_r=cfg.sigma_r * scale,
+                                        sigma_search_px=cfg.sigma_search_px * scale,
+                                        sigma_d_mm=cfg.sigma_d_mm * n_present ** 0.5)
+            present_k = torch.zeros_like(present)
+            present_k[row] = present[row]
+
+            def factor(q, sampler=sampler, cfg_k=cfg_k, present_k=present_k, row=row):
+                pose = model(q)
+                edges = sampler(pose.link_poses, with_normals=self.needs_normals)
+                region_uv = None
+                if self.needs_region:
+                    a, b, half = sampler.part_axes(pose.link_poses)
+                    region_uv = region_samples(a, b, half, n_along=8, n_across=3)
+                inputs = CueInputs(
+                    maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
+                    edge_valid=edges.valid, region_uv=region_uv,
+                    model_points_mm=model.blob_points_from_links(pose.link_poses),
+                    blob_positions_mm=positions, blob_present=present_k)
+                log_l = evaluate_log_likelihood(cfg_k, self.likelihood.terms, inputs)
+                return log_l + self.log_prior(q) if row == 0 else log_l  # the root's stage
+
+            factors.append((cols, factor))
+        return factors
+
+    def score(self, q: torch.Tensor, maps, blobs: BlobObservation) -> tuple[float, float, float]:
+        """(confidence, edge_score, blob_error_mm) of one configuration ``q [D]``."""
+        pose = self.model(q[None])
+        edges = self.sampler(pose.link_poses)
+        g = sample_map(maps.gradient, edges.uv)
+        valid = edges.valid
+        edge_score = float((g * valid).sum() / valid.sum().clamp(min=1))
+        present = blobs.present.to(self.device)
+        if bool(present.any()):
+            d = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0] - blobs.positions_mm.to(self.device), dim=-1)
+            blob_error = float(d[present].mean())
+            blob_term = math.exp(-0.5 * (blob_error / 150.0) ** 2)
+        else:
+            blob_error, blob_term = float("nan"), 1.0
+        return edge_score * blob_term, edge_score, blob_error
+
+    # ------------------------------------------------------------------ step
+    def _gate_blobs(self, blobs: BlobObservation) -> BlobObservation:
+        """Drop blobs implausibly far from a confident track's prediction (mislabels, distractors)."""
+        if self.last_estimate is None or self.frames_since_init < self.config.tracker.init_frames:
+            return blobs
+        predicted = self.model.blob_points_from_links(self.model.link_poses(self.last_estimate[None].to(self.device)))[0].cpu()
+        far = torch.linalg.norm(blobs.positions_mm - predicted, dim=-1) > self.config.tracker.blob_gate_mm
+        keep = blobs.present & ~far
+        return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
+                               blobs.areas_px * keep[:, None])
+
+    def step(self, left: np.ndarray | None, right: np.ndarray | None, index: int = 0,
+             time_s: float | None = None) -> FrameResult:
+        """Track one stereo frame (uint8 RGB ``[H, W, 3]`` each; None marks a missing frame)."""
+        time_s = index / self.fps if time_s is None else time_s
+        timings: dict[str, float] = {}
+        if left is None or right is None:  # a frame that could not be read: keep the last estimate
+            q = self.last_estimate if self.last_estimate is not None else self.model.rest_pose.cpu()
+            kp = self.model.keypoints(q[None].to(self.device))[0].cpu()
+            return FrameResult(index, time_s, q.clone(), kp, 0.0, 0.0, float("nan"), "missing",
+                               BlobObservation.missing(), timings)
+        t0 = time.perf_counter()
+        pair = np.stack((left, right))  # [C, H, W, 3] uint8 RGB
+        if self.config.imaging.backend == "opencv":
+            maps = self.image_line(pair)
+        else:  # both images as one batch on the tracker's device
+            maps = self.image_line(torch.from_numpy(pair).to(self.device).permute(0, 3, 1, 2))
+        t1 = time.perf_counter()
+        timings["imaging"] = (t1 - t0) * 1e3
+        predicted = None
+        if self.last_estimate is not None and self.frames_since_init >= self.config.tracker.init_frames:
+            predicted = self.model.blob_points_from_links(self.model.link_poses(self.last_estimate[None].to(self.device)))[0].cpu()
+        blobs = self.blob_detector(maps.skin.cpu(), self.last_blobs, predicted)
+        blobs = self._gate_blobs(blobs)
+        t2 = time.perf_counter()
+        timings["blobs"] = (t2 - t1) * 1e3
+
+        if self.q is None:
+            self.q, self.log_w = self.initial_particles(blobs), None
+            self.frames_since_init = 0
+        searching = self.frames_since_init < self.config.tracker.init_frames
+        fn = self.make_log_likelihood(maps, blobs)
+        if searching:
+            amp = self.config.tracker.init_amplification
+            result: StepResult = self.init_filter.step(self.q, self.log_w, fn, self.generator, amplification=amp)
+        elif self.partitions is not None:
+            f = self.filter
+            result = partitioned_step(self.q, self.log_w, self.make_partition_factors(maps, blobs), f.sigma,
+                                      f.lower, f.upper, self.generator, amplification=f.cfg.amplification,
+                                      resampling=f.cfg.resampling, estimate=f.cfg.estimate)
+        else:
+            result = self.filter.step(self.q, self.log_w, fn, self.generator)
+        self.q, self.log_w = result.q, result.log_w
+        if self.device.type == "cuda":
+            torch.cuda.synchronize()
+        t3 = time.perf_counter()
+        timings["filter"] = (t3 - t2) * 1e3
+
+        estimate = result.estimate.detach()
+        confidence, edge_score, blob_error = self.score(estimate, maps, blobs)
+        estimate = estimate.cpu()
+        kp = self.model.keypoints(estimate[None].to(self.device))[0].cpu()
+        state = "init" if searching else "tracking"
+        self.frames_since_init += 1
+        if not searching and confidence < self.config.tracker.lost_confidence:
+            self.low_confidence_run += 1
+            if self.low_confidence_run >= self.config.tracker.lost_frames:
+                self.q, self.log_w = None, None  # re-initialise on the next frame
+                self.low_confidence_run = 0
+                self.reinitialisations += 1
+        else:
+            self.low_confidence_run = 0
+        self.last_estimate = estimate
+        self.last_blobs = blobs
+        timings["estimate"] = (time.perf_counter() - t3) * 1e3
+        return FrameResult(index, time_s, estimate, kp, confidence, edge_score, blob_error, state, blobs, timings)
+
+    def run(self, frames: Iterable) -> Iterator[FrameResult]:
+        """Track a sequence of frames (objects with ``index``, ``time_s``, ``left``, ``right``)."""
+        for frame in frames:
+            yield self.step(frame.left, frame.right, frame.index, frame.time_s)

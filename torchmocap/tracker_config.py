@@ -1,0 +1,61 @@
+"""Settings of the tracker: initialisation, loss detection, recovery, device."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["TrackerConfig"]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """How the tracker initialises itself, notices a lost track and recovers."""
+
+    device: str = "auto"
+    """``cpu``, ``cuda`` or ``auto`` (cuda when available)."""
+    seed: int = 0
+    """Seed of the filter's random generator (runs are reproducible per seed)."""
+    reference_fps: float = 30.0
+    """Frame rate the body table's per-DOF noise sigmas are meant for; sigmas scale by
+    reference_fps / fps (a random walk's step shrinks with the frame interval)."""
+    noise_scale: float = 1.0
+    """Extra factor on every per-DOF noise sigma while tracking."""
+    init_frames: int = 20
+    """Frames after a (re-)initialisation run with the wider search below."""
+    init_amplification: float = 2.0
+    """Noise amplification during initialisation (the paper's omega, for the search phase)."""
+    init_annealing_layers: int = 3
+    """Annealing layers per frame during initialisation (1 = plain Condensation)."""
+    init_position_sigma_mm: float = 120.0
+    """Spread of the initial root position around the one implied by the head blob."""
+    init_yaw_sigma_rad: float = 0.6
+    """Spread of the initial body turn around facing the camera."""
+    lost_confidence: float = 0.2
+    """A frame whose confidence is below this counts toward a loss."""
+    lost_frames: int = 15
+    """Consecutive low-confidence frames after which the track is re-initialised."""
+    blob_gate_mm: float = 400.0
+    """A blob farther than this from the prediction of a confident track is treated as missing."""
+    upright_sigma_rad: float = 0.2
+    """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
+    The silhouette barely changes when the torso leans toward the camera, so without a prior the
+    lean drifts and takes the pelvis depth with it."""
+    partitioned: bool = False
+    """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
+    (weighed by the torso's edges and the face blob), then each arm (its edges and its hand
+    blob). The likelihood is the same product of cues, split by body part; the paper runs plain
+    Condensation (False)."""
+
+    def __post_init__(self):
+        from .config import _choice, _positive
+
+        _choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
+        for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
+                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad"):
+            _positive(f"tracker.{key}", getattr(self, key))
+        for key in ("init_frames", "init_annealing_layers", "lost_frames"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "init_frames" else 1):
+                raise ValueError(f"'tracker.{key}' must be a non-negative integer, got {value!r}")
+        if not 0 <= self.lost_confidence <= 1:
+            raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")
