@@ -17,11 +17,27 @@ from dataclasses import dataclass
 
 import torch
 
-from ..camera import StereoRig, distort_normalized
+from ..camera import StereoRig
 from .skeleton import Primitive
 from .subject import SubjectMeasurements
 
 __all__ = ["EdgeSamples", "SilhouetteEdges"]
+
+
+def _distort_xy(x: torch.Tensor, y: torch.Tensor, dist_8c: torch.Tensor):
+    """OpenCV distortion of normalised ``x, y [..., C]`` with coefficients ``dist_8c [8, C]``.
+
+    The same model as ``camera.distort_normalized``, written on separate contiguous x and y with
+    per-camera coefficients broadcast over the last axis (elementwise ops on strided views of
+    interleaved xy were the slowest part of edge sampling).
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = dist_8c
+    xx, yy, xy2 = x * x, y * y, 2 * x * y
+    r2 = xx + yy
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + p1 * xy2 + p2 * (r2 + 2 * xx)
+    yd = y * radial + p1 * (r2 + 2 * yy) + p2 * xy2
+    return xd, yd
 
 
 @dataclass(frozen=True)
@@ -80,33 +96,43 @@ class SilhouetteEdges(torch.nn.Module):
         # 10% headroom: a contour line is a little longer than the axis when the cone tapers or tilts
         lengths = 1.1 * torch.linalg.norm(b - a, dim=-1)
         counts = [max(2, math.ceil(float(length) * focal / min_distance_mm / spacing_px) + 1) for length in lengths]
-        # Two contour lines per part; line l = 2 * part + side. Weight matrix maps the stacked
-        # end points [start of line 0, end of line 0, start of line 1, ...] to sample points.
+        cams = rig.cameras
+        self.has_distortion = any(bool((c.dist != 0).any()) for c in cams)
+        # Each contour line is a line in undistorted normalised coordinates. Without distortion
+        # its two end points are mapped to pixels and interpolated; with distortion, K knots
+        # along it are distorted and the points interpolated piecewise linearly between them
+        # (4 segments: the bending of a ~100 px line by mild distortion is far below a pixel).
+        self.knots = 5 if self.has_distortion else 2
+        knot_tau = torch.linspace(0.0, 1.0, self.knots)
+        # Two contour lines per part; line l = 2 * part + side. The weight matrix maps the knots
+        # stacked line-major [line 0 knot 0, line 0 knot 1, ..., line 1 knot 0, ...] to points.
         cols, line_of_point, part_of_point = [], [], []
         num_lines = 2 * len(primitives)
+        K = self.knots
         for part, n in enumerate(counts):
-            tau = torch.linspace(0.0, 1.0, n)
+            tau = torch.linspace(0.0, 1.0, n) * (K - 1)
+            seg = tau.floor().clamp(max=K - 2).long()
+            frac = tau - seg
             for side in range(2):
                 line = 2 * part + side
-                w = torch.zeros(2 * num_lines, n)
-                w[2 * line] = 1 - tau
-                w[2 * line + 1] = tau
+                w = torch.zeros(K * num_lines, n)
+                w[K * line + seg, torch.arange(n)] = 1 - frac
+                w[K * line + seg + 1, torch.arange(n)] += frac
                 cols.append(w)
                 line_of_point += [line] * n
                 part_of_point += [part] * n
-        self.register_buffer("weights", torch.cat(cols, dim=1))  # [2 * lines, P]
+        self.register_buffer("knot_tau", knot_tau)
+        self.register_buffer("weights", torch.cat(cols, dim=1))  # [knots * lines, P]
         self.register_buffer("line_of_point", torch.tensor(line_of_point))
         self.register_buffer("part_index", torch.tensor(part_of_point))
         self.points_per_part = counts
         self.num_points = int(self.weights.shape[1])
 
-        cams = rig.cameras
         self.register_buffer("R_cam", torch.stack([c.R_cam_world for c in cams]).float())  # [C, 3, 3]
         self.register_buffer("t_cam", torch.stack([c.t_cam_world_mm for c in cams]).float())  # [C, 3]
         self.register_buffer("centers", torch.stack([c.center_world_mm for c in cams]).float())
         self.register_buffer("K", torch.stack([c.K for c in cams]).float())
         self.register_buffer("dist", torch.stack([c.dist for c in cams]).float())
-        self.has_distortion = bool((self.dist != 0).any())
         self.register_buffer("image_size", torch.tensor([[c.width, c.height] for c in cams], dtype=torch.float32))
         self.same_image_size = len({(c.width, c.height) for c in cams}) == 1
         self.image_wh = (float(cams[0].width), float(cams[0].height))
@@ -150,25 +176,27 @@ class SilhouetteEdges(torch.nn.Module):
         flat = ends.reshape(N, C, -1, 3)  # [N, C, 2 * lines, 3]: start, end of each line
         Xc = flat @ self.R_cam.transpose(-1, -2) + self.t_cam[:, None]
         z = Xc[..., 2:]
-        xy = Xc[..., :2] / z.clamp(min=self.min_depth_mm)
+        xy = Xc[..., :2] / z.clamp(min=self.min_depth_mm)  # [N, C, 2 * lines, 2]
+        behind = (z <= self.min_depth_mm).reshape(N, C, -1, 2).any(-1)  # [N, C, lines]
+        f = torch.stack((self.K[:, 0, 0], self.K[:, 1, 1]), -1)[None, :, None]  # [1, C, 1, 2]
+        lines = xy.shape[2] // 2
+        ends = xy.view(N, C, lines, 2, 2)
+        tau = self.knot_tau[:, None]  # [K, 1]
+        knots = ends[:, :, :, :1] * (1 - tau) + ends[:, :, :, 1:] * tau  # [N, C, lines, K, 2]
+        knots = knots.permute(2, 3, 4, 0, 1).reshape(lines * self.knots, 2, N, C)  # x, y contiguous
+        x, y = knots[:, 0], knots[:, 1]
+        if self.has_distortion:
+            x, y = _distort_xy(x, y, self.dist.T)  # coefficients broadcast over the camera axis
+        u = x * self.K[:, 0, 0] + self.K[:, 0, 2]
+        v = y * self.K[:, 1, 1] + self.K[:, 1, 2]
         # A line with an end behind the camera is moved far outside the image, so the one
         # inside-the-image test below also masks it (no per-point gather of a depth mask).
-        behind = (z <= self.min_depth_mm).reshape(N, C, -1, 2).any(-1, keepdim=True)  # [N, C, lines, 1]
-        behind = behind.repeat_interleave(2, dim=2)  # per end point
-        xy = torch.where(behind, torch.full_like(xy, 1e6), xy)
-        f = torch.stack((self.K[:, 0, 0], self.K[:, 1, 1]), -1)[None, :, None]  # [1, C, 1, 2]
-        c = self.K[:, :2, 2][None, :, None]
-        # [N, C, 2(xy), 2 * lines] @ [2 * lines, P]: one GEMM over all particles and cameras
-        if self.has_distortion:  # lines are lines in undistorted normalised coordinates
-            ends = xy.permute(2, 3, 0, 1).reshape(self.weights.shape[0], -1)  # [2*lines, 2*N*C]
-            pts = (self.weights.T @ ends).view(-1, 2, N, C).permute(2, 3, 0, 1)  # [N, C, P, 2]
-            pts = torch.stack([distort_normalized(pts[:, k], self.dist[k]) for k in range(C)], dim=1)
-            uv_pxnc = (pts * f + c).permute(2, 3, 0, 1)  # [P, 2, N, C]
-        else:  # the pixel map is affine and the weights sum to 1: map the end points first
-            ends = (xy * f + c).permute(2, 3, 0, 1).reshape(self.weights.shape[0], -1)  # [2*lines, 2*N*C]
-            # one GEMM [P, 2*lines] @ [2*lines, 2*N*C]; this orientation ran 4x faster than
-            # [N*C*2, 2*lines] @ [2*lines, P] with MKL, and leaves u and v contiguous
-            uv_pxnc = (self.weights.T @ ends).view(-1, 2, N, C)  # [P, 2, N, C]
+        far = behind.permute(2, 0, 1).repeat_interleave(self.knots, dim=0)  # [lines * K, N, C]
+        u = torch.where(far, -1e6, u)
+        knots_px = torch.stack((u, v), 1).reshape(lines * self.knots, -1)  # [lines * K, 2 * N * C]
+        # one GEMM [P, lines * K] @ [lines * K, 2 * N * C]; this orientation ran 4x faster than
+        # the transposed one with MKL, and leaves u and v contiguous
+        uv_pxnc = (self.weights.T @ knots_px).view(-1, 2, N, C)  # [P, 2, N, C]
         u, v = uv_pxnc[:, 0], uv_pxnc[:, 1]  # [P, N, C]
         if self.same_image_size:  # scalar bounds: much faster than broadcast tensor compares
             W, H = self.image_wh
