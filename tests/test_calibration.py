@@ -41,7 +41,9 @@ def test_renderer_puts_corners_where_the_rig_projects_them(rig):
 
 def test_calibration_recovers_the_rig(boards, rig, capsys):
     out = boards / "calib.yaml"
-    assert main([str(boards), "--pattern", "9x6", "--square-mm", "20", "--out", str(out)]) == 0
+    pic = boards / "corners.png"
+    assert main([str(boards), "--pattern", "9x6", "--square-mm", "20", "--out", str(out), "--corners", str(pic)]) == 0
+    assert cv2.imread(str(pic)).shape == (3 * 240, 2 * 320 + 4, 3)
     text = capsys.readouterr().out
     assert "RMS reprojection error" in text and "rejected" in text and "099.png" in text
     est = load_calib(out)

@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["CalibrationResult", "board_points", "find_corners", "calibrate_stereo", "list_image_pairs",
-           "calibrate_from_files", "IMAGE_SUFFIXES"]
+           "calibrate_from_files", "corners_picture", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -47,6 +47,7 @@ class CalibrationResult:
         used: names of the pairs used for the stereo fit.
         rejected: ``(name, reason)`` of every pair left out.
         per_pair_rms_px: RMS reprojection error (px) of each used pair in the stereo fit.
+        corners: ``(left [P, 2], right [P, 2])`` pixels of each used pair (right in the left's order).
     """
 
     rig: object
@@ -56,6 +57,7 @@ class CalibrationResult:
     used: list[str] = field(default_factory=list)
     rejected: list[tuple[str, str]] = field(default_factory=list)
     per_pair_rms_px: list[float] = field(default_factory=list)
+    corners: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def report(self) -> str:
         """A few lines for people: errors, baseline, focal lengths, rejected pairs."""
@@ -198,7 +200,8 @@ def calibrate_stereo(left_images: Sequence[np.ndarray], right_images: Sequence[n
     rms, K1, D1, K2, D2, R, T, _, _, _, _, per_view = out[:12]
     rig = StereoRig.create(K1, D1.ravel(), K2, D2.ravel(), R, T.ravel(), W, H)
     per_pair = [float(np.sqrt(np.mean(np.square(e)))) for e in np.asarray(per_view).reshape(len(used), 2)]
-    return CalibrationResult(rig, float(rms), rms_cam[0], rms_cam[1], used, rejected, per_pair)
+    return CalibrationResult(rig, float(rms), rms_cam[0], rms_cam[1], used, rejected, per_pair,
+                             list(zip(stereo_l, stereo_r)))
 
 
 def _expand(spec) -> list[Path]:
@@ -261,6 +264,24 @@ def calibrate_from_files(left, right, pattern: tuple[int, int], square_mm: float
     return result
 
 
+def corners_picture(images: Sequence[tuple[np.ndarray, np.ndarray]], result: CalibrationResult,
+                    pattern: tuple[int, int], max_pairs: int = 3) -> np.ndarray:
+    """``[h, w, 3]`` BGR uint8: the first ``max_pairs`` used pairs (left | right, one pair per row)
+    with the found corners drawn (OpenCV's colours run from the first corner to the last; the
+    two images of a pair must show the same order)."""
+    import cv2
+
+    rows = []
+    for (li, ri), (cl, cr) in list(zip(images, result.corners))[:max_pairs]:
+        row = []
+        for img, c in ((li, cl), (ri, cr)):
+            bgr = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+            cv2.drawChessboardCorners(bgr, tuple(pattern), c[:, None].astype(np.float32), True)
+            row.append(bgr)
+        rows.append(np.concatenate([row[0], np.full((row[0].shape[0], 4, 3), 255, np.uint8), row[1]], axis=1))
+    return np.concatenate(rows, axis=0)
+
+
 # ---------------------------------------------------------------------------------------------
 # Command line (scripts/calibrate_stereo.py)
 
@@ -291,6 +312,8 @@ def build_parser():
     ap.add_argument("--square-mm", type=float, required=True, help="side of one printed square, in mm (measure it)")
     ap.add_argument("--out", default="calib.yaml", help="output calibration file (default calib.yaml)")
     ap.add_argument("--k3", action="store_true", help="also estimate the k3 distortion coefficient (wide-angle lenses)")
+    ap.add_argument("--corners", default=None, metavar="PNG",
+                    help="save a picture of the corners found in the first pairs (to check the detection)")
     return ap
 
 
@@ -322,6 +345,16 @@ def main(argv=None) -> int:
     print(result.report())
     save_calib(result.rig, args.out)
     print(f"RMS reprojection error {result.rms_px:.3f} px; wrote {args.out}")
+    if args.corners:
+        import cv2
+
+        used = set(result.used)
+        pairs = [(a, b) for a, b in list_image_pairs(left, right) if f"{a} + {b}" in used]
+        imgs = [(cv2.imread(str(a)), cv2.imread(str(b))) for a, b in pairs]
+        if not cv2.imwrite(str(args.corners), corners_picture(imgs, result, args.pattern)):
+            print(f"error: {args.corners}: cannot write the picture", file=sys.stderr)
+            return 2
+        print(f"wrote {args.corners}")
     if result.rms_px > 1.0:
         print("warning: RMS above 1 px: check the square size, blurred shots and the rejected pairs", file=sys.stderr)
     return 0

@@ -16,22 +16,30 @@ How the samples are chosen (pixel coordinates: x = column, y = row; boxes end-ex
 * Shirt, automatic: the shirt is "the largest coherent saturated colour region in the central
   part of the image". Saturated pixels (S >= 0.25, 0.06 <= I <= 0.97) in the central window
   (x in the middle 60 %, y from 10 % to 95 %) vote in a hue histogram; for each of its 4
-  highest peaks, the 8-connected regions of saturated pixels within +-25 degrees of the peak are
-  found, and the peak whose largest region has the most pixels inside the central window wins.
-  That region is the sample; the interval learned from it is applied again and the largest
-  central region re-sampled twice, so shaded, less saturated parts of the shirt join in.
-* Skin, automatic: a broad skin prior (hue 330 -> 60 degrees, S 0.08-0.70, I 0.20-0.98) gives
-  candidate regions; kept are compact ones (bounding box aspect <= 3.5, filling >= 35 % of it,
-  at least 0.03 % of the image and at most 40 % of the shirt's area) that are either above
-  the shirt (centre within the shirt's columns widened by 20 %, bottom at most half a shirt
-  height above its top: the face) or touching the shirt (dilated by 3 % of the image height:
-  the face at the collar and the hands at the sleeves). Pixels darker than half the samples'
-  median intensity are dropped (hair, deep shadow).
+  highest peaks, the 8-connected regions of saturated pixels within +-25 degrees of the peak
+  are found, and the peak whose largest region has the most pixels inside the central window
+  wins. That region is the sample. (Shading changes I, hardly S, so shaded parts of a
+  saturated shirt are in it.)
+* Skin, automatic: candidates are pixels of a broad skin prior (hue 330 -> 60 degrees,
+  S 0.08-0.70, I 0.20-0.98) off the shirt, in the zone where a face and hands can be: touching
+  the shirt (dilated by 4 % of the image height: the face at the collar, the hands at the
+  sleeves) or above the shirt's top within its middle columns (up to half a shirt height). The
+  skin's colour is seeded by the median hue and saturation of prior pixels just above the
+  collar (a narrow band above the shirt's top at its median column: neck and chin; without
+  such pixels, the strongest hue/saturation modes of the candidates are tried). Candidates
+  within +-15 degrees and +-0.08 of the seed form regions; kept are compact ones (bounding-box
+  aspect <= 3.5, filling >= 35 % of it, at least 0.03 % of the image and at most 40 % of the
+  shirt's area). Skin-coloured walls (wood, beige) touching the zone make big or ragged
+  regions and drop out; the masks picture shows what is left.
 
-Intervals from samples: robust percentiles plus a margin. Hue is circular: deviations from
-the circular mean, their 1st and 99th percentiles (2nd and 98th for skin), widened by 8
-degrees (6 for skin); S and I: the same percentiles widened by 0.06 (skin: 0.05 and 0.08),
-clipped to [0, 1].
+Intervals from samples, robust statistics plus margins:
+
+* shirt: hue deviations from the samples' circular mean, their 1st and 99th percentiles
+  widened by 8 degrees; S and I: 1st and 99th percentiles widened by 0.06, clipped to [0, 1];
+* skin: the blobs' rims (pixels blended with the background) are eroded away and pixels
+  darker than half the median intensity (hair, deep shadow) dropped; hue and S are the
+  medians +- 3.5 robust deviations (1.48 MAD; at least 8 degrees and 0.06), S >= 0.05 (grey
+  has hue 0, inside the skin hues); I: 2nd and 98th percentiles widened by 0.08.
 """
 
 from __future__ import annotations
@@ -266,15 +274,12 @@ def _skin_zone(shirt_mask: np.ndarray) -> np.ndarray:
     return zone
 
 
-def _compact_blobs(mask: np.ndarray, min_area: int, max_area: float, zone: np.ndarray | None = None):
+def _compact_blobs(mask: np.ndarray, min_area: int, max_area: float) -> tuple[np.ndarray, int]:
     """(mask of the compact regions of ``mask``, how many): bounding-box aspect <= 3.5, filling
-    >= 35 % of it, area in [min_area, max_area]; with ``zone``, only regions reaching into it."""
+    >= 35 % of it, area in [min_area, max_area]."""
     n, labels, stats, _ = _components(mask)
     keep = np.zeros(n, bool)
-    inside = np.ones(n, bool) if zone is None else np.bincount(labels[zone].ravel(), minlength=n) > 0
     for k in range(1, n):
-        if not inside[k]:
-            continue
         _, _, w, hgt, area = stats[k]
         if min_area <= area <= max_area and max(w, hgt) / max(1, min(w, hgt)) <= 3.5 and area >= 0.35 * w * hgt:
             keep[k] = True
@@ -327,8 +332,6 @@ def _colour_modes(h: np.ndarray, s: np.ndarray, k: int = 4) -> list[tuple[float,
 
 def learn_skin(hsi: np.ndarray, shirt_mask: np.ndarray, box=None) -> tuple[tuple, np.ndarray, str]:
     """(skin interval, sample mask, "box"/"auto"); ``shirt_mask [H, W]`` bool locates the shirt."""
-    import cv2
-
     prior = _in(hsi, SKIN_PRIOR)
     if box is not None:
         samples = _box_samples(hsi, box, "--skin-box", prior)

@@ -250,3 +250,25 @@ def test_debug_maps_saved_every_nth_frame(tmp_path):
     assert names == [f"{i:06d}_{m}.png" for i in (0, 2, 4) for m in ("gradient", "shirt", "skin")]
     shirt = cv2.imread(str(tmp_path / "maps" / "000000_shirt.png"), cv2.IMREAD_GRAYSCALE)
     assert shirt.shape == (24, 2 * 32 + 2) and shirt[12, 16] == 255 and shirt[0, 0] == 0
+
+
+def test_track_cli_side_by_side_with_debug_maps(tmp_path, calib, capsys):
+    from torchmocap.track import main
+
+    path = tmp_path / "sbs.mp4"
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, (2 * W, H))
+    for i in range(3):
+        wr.write(np.concatenate(_pair(i), axis=1))
+    wr.release()
+    out = tmp_path / "out"
+    assert main(["--side-by-side", str(path), "--calib", str(calib), "--out", str(out), "--particles", "30",
+                 "--debug-maps", "2", "--quiet"]) == 0
+    assert (out / "poses.csv").read_text().count("\n") == 1 + 3
+    assert sorted(p.name for p in (out / "maps").iterdir())[:3] == ["000000_gradient.png", "000000_shirt.png",
+                                                                     "000000_skin.png"]
+    assert len(list((out / "maps").iterdir())) == 6  # frames 0 and 2
+    capsys.readouterr()
+    assert main(["--side-by-side", str(path), "--out", str(out), "--quiet"]) == 2
+    assert "--side-by-side needs --calib CALIB.yaml" in capsys.readouterr().err
+    assert main([str(tmp_path), "--live", "0", "1", "--calib", str(calib), "--out", str(out), "--quiet"]) == 2
+    assert "give one input" in capsys.readouterr().err

@@ -212,9 +212,11 @@ class LiveStereoSource(FrameSource):
 
     Frame drops are counted (:attr:`dropped`): a failed grab or decode of either camera (the
     frame is skipped), and gaps between consecutive frames longer than 1.5 camera periods
-    (``round(gap * camera_fps) - 1`` frames the camera delivered while we were busy), plus any
-    reported through :meth:`count_dropped` (e.g. by a :class:`ReadAhead` that discards old
-    frames). At the end of the stream a line with the achieved rate and the drops is printed.
+    (``round(gap * camera_fps) - 1`` frames the camera delivered while we were busy, less the
+    failed reads in the gap), plus any reported through :meth:`count_dropped` (e.g. by a
+    :class:`ReadAhead` that discards old frames). Drivers that buffer frames hand out stale ones
+    instead of leaving gaps, so these counts are a lower bound. At the end of the stream a line
+    with the achieved rate and the drops is printed.
 
     Args:
         left_index, right_index: device indices (or file names / URLs) of the two cameras.
@@ -435,8 +437,9 @@ class ReadAhead(_Delegate):
         source: any Sequence-like source (an opened sequence folder or a source here).
         depth: queue length in frames (>= 1).
         drop_oldest: when the queue is full, discard its oldest frame instead of waiting
-            (live cameras: keep latency low); discards are counted in :attr:`dropped` and
-            reported to ``source.count_dropped`` when the source has it.
+            (lowest latency for live cameras, but the consumer then sees gaps in the frame
+            numbers and fewer frames than the source's ``num_frames``); discards are counted in
+            :attr:`discarded` and reported to ``source.count_dropped`` when the source has it.
     """
 
     def __init__(self, source, depth: int = 8, drop_oldest: bool = False):
@@ -590,7 +593,7 @@ class DebugMaps(_Delegate):
 # The tracker CLI's source options (torchmocap.track calls these two functions)
 
 def add_source_options(parser) -> None:
-    """Add ``--side-by-side``, ``--live``, ``--calib``, ``--camera-fps``, ``--debug-maps``."""
+    """Add ``--side-by-side``, ``--live``, ``--calib``, ``--debug-maps``."""
     g = parser.add_argument_group("other inputs (instead of SEQ)")
     g.add_argument("--side-by-side", metavar="VIDEO", default=None,
                    help="one stereo video, left view in the left half (needs --calib)")
@@ -598,7 +601,6 @@ def add_source_options(parser) -> None:
                    help="two live cameras by OpenCV device index (needs --calib; Ctrl-C stops)")
     g.add_argument("--calib", metavar="CALIB.yaml", default=None,
                    help="calibration for --side-by-side / --live (subject.yaml beside it is used)")
-    g.add_argument("--camera-fps", type=float, default=None, help="frame rate to request from live cameras")
     g.add_argument("--debug-maps", nargs="?", type=int, const=10, default=None, metavar="N",
                    help="save the gradient, shirt and skin maps of every Nth frame (default 10) to OUT/maps/")
 
@@ -625,9 +627,11 @@ def open_cli_source(args, cfg, out_dir):
         source = ReadAhead(SideBySideSource(sbs, args.calib))
     elif live is not None:
         indices = [int(x) if str(x).isdigit() else x for x in live]
-        cam = LiveStereoSource(indices[0], indices[1], args.calib, fps=args.camera_fps, max_frames=args.max_frames)
+        cam = LiveStereoSource(indices[0], indices[1], args.calib, max_frames=args.max_frames)
         cam.install_interrupt_handler()
-        source = ReadAhead(cam, depth=2, drop_oldest=True)
+        # a short queue that blocks: every grabbed frame is tracked (contiguous frame numbers);
+        # frames the cameras deliver meanwhile are lost at the driver and counted as drops
+        source = ReadAhead(cam, depth=2)
     elif args.seq is not None:
         source = ReadAhead(open_sequence(args.seq))
     else:

@@ -108,6 +108,7 @@ class _Figure:
         self.bones = bones_for(self.names)
         self.fig = plt.figure(figsize=(size_px / 80, size_px / 80), dpi=80)
         self.ax = self.fig.add_subplot(projection="3d")
+        self.fig.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=1.0)
         finite = self.P[np.isfinite(self.P).all(-1)]
         centre = np.median(finite, axis=0) if len(finite) else np.zeros(3)
         half = max(600.0, float(np.nanmax(np.abs(finite - centre))) * 1.05) if len(finite) else 1000.0
@@ -204,27 +205,41 @@ def animate_skeleton(joints_mm: np.ndarray, joint_names, path, fps: float = 30.0
     return path
 
 
-def skeleton_still(joints_mm: np.ndarray, joint_names, path, frames=None, size_px: int = 480,
-                   title: str = "") -> Path:
-    """A PNG of the stick figure at a few frames (default: 4 spread over the run), later frames
-    darker, so a single picture shows the motion."""
+def skeleton_still(joints_mm: np.ndarray, joint_names, path, frames=None, panel_px: int = 260,
+                   title: str = "", time_s=None) -> Path:
+    """A PNG strip of the stick figure at a few frames (default: 4 spread over the run), one 3D
+    panel per frame with the same axes, so a single picture shows the motion."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    f = _Figure(joints_mm, joint_names, size_px, title)
-    T = f.P.shape[0]
+    P = _to_plot(np.asarray(joints_mm, dtype=np.float64))
+    T = P.shape[0]
     frames = list(np.unique(np.linspace(0, T - 1, min(4, T)).round().astype(int))) if frames is None else list(frames)
-    for line in f.lines:
-        line.remove()
-    for n, i in enumerate(frames):
-        alpha = 0.3 + 0.7 * (n + 1) / len(frames)
-        P = f.P[i]
-        for a, b in f.bones:
-            f.ax.plot([P[a, 0], P[b, 0]], [P[a, 1], P[b, 1]], [P[a, 2], P[b, 2]], color=_colour(f.names, a, b),
-                      alpha=alpha, linewidth=2.0)
-    f.dots.set_data_3d(*f.P[frames[-1]].T)
-    f.text.set_text(" ".join(t for t in (title, f"frames {', '.join(map(str, frames))}") if t))
-    f.fig.savefig(path, dpi=80)
-    plt.close(f.fig)
+    names = list(joint_names)
+    bones = bones_for(names)
+    finite = P[np.isfinite(P).all(-1)]
+    centre = np.median(finite, axis=0) if len(finite) else np.zeros(3)
+    half = max(600.0, float(np.nanmax(np.abs(finite - centre))) * 1.05) if len(finite) else 1000.0
+    n = len(frames)
+    fig = plt.figure(figsize=(panel_px * n / 80, (panel_px + 30) / 80), dpi=80)
+    ts = np.arange(T) / 30.0 if time_s is None else np.asarray(time_s)
+    for k, i in enumerate(frames):
+        ax = fig.add_subplot(1, n, k + 1, projection="3d")
+        for a, b in bones:
+            ax.plot([P[i, a, 0], P[i, b, 0]], [P[i, a, 1], P[i, b, 1]], [P[i, a, 2], P[i, b, 2]],
+                    color=_colour(names, a, b), linewidth=2.5)
+        ax.plot(P[i, :, 0], P[i, :, 1], P[i, :, 2], "o", color="k", markersize=2.5)
+        for set_lim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+            set_lim(c - half, c + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=12, azim=-70)
+        ax.tick_params(labelsize=5, pad=0)
+        ax.set_title(f"frame {i}, t = {ts[i]:.2f} s", fontsize=8, pad=0)
+    if title:
+        fig.suptitle(title + "  (x right, depth, up; red: left side, green: right side)", fontsize=8, x=0.01,
+                     ha="left")
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.02, top=0.88, wspace=0.0)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
     return path
 
 
@@ -265,5 +280,6 @@ def write_plots(run, folder, truth_seq=None, fps: float | None = None, step: int
     step = step or max(1, int(np.ceil(T / 300)))  # at most ~300 frames in the animation
     out.append(animate_skeleton(run.joints_mm, run.joint_names, folder / "skeleton.mp4", rate, run.time_s,
                                 title=name, step=step))
-    out.append(skeleton_still(run.joints_mm, run.joint_names, folder / "skeleton.png", title=name))
+    out.append(skeleton_still(run.joints_mm, run.joint_names, folder / "skeleton.png", title=name,
+                              time_s=run.time_s))
     return out
