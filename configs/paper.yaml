@@ -1,5 +1,6 @@
-# The paper's settings (Azad et al.): Eq. 6 + Eq. 9 (= Eq. 10), N = 1000, plain Condensation.
-# These equal the defaults of torchmocap.config.TrackConfig.
+# The paper's settings (Azad et al.): Eq. 6 + Eq. 9 (= Eq. 10), N = 1000, plain Condensation,
+# with our start-up steps (skin colour learned from the first frame, skin-coloured background
+# learned over time, blobs searched near the estimate). These equal TrackConfig's defaults.
 body:
   kind: upper17
   edge_spacing_px: 1.0
@@ -14,10 +15,10 @@ imaging:
   - 0.08
   - 0.95
   skin_hsi:
-  - 340.0
-  - 50.0
-  - 0.12
-  - 0.65
+  - 345.0
+  - 34.0
+  - 0.15
+  - 0.42
   - 0.2
   - 0.98
   smooth_kernel: 3
@@ -72,4 +73,6 @@ tracker:
   lost_frames: 15
   blob_gate_mm: 400.0
   upright_sigma_rad: 0.2
+  learn_colors: true
+  skin_background: true
   partitioned: false

@@ -13,10 +13,10 @@ imaging:
   - 0.08
   - 0.95
   skin_hsi:
-  - 340.0
-  - 50.0
-  - 0.12
-  - 0.65
+  - 345.0
+  - 34.0
+  - 0.15
+  - 0.42
   - 0.2
   - 0.98
   smooth_kernel: 3
@@ -71,4 +71,6 @@ tracker:
   lost_frames: 15
   blob_gate_mm: 400.0
   upright_sigma_rad: 0.2
+  learn_colors: true
+  skin_background: true
   partitioned: true

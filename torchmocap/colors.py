@@ -520,3 +520,14 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def learn_skin_for_shirt(rgb: np.ndarray, shirt_hsi, imaging=None) -> tuple:
+    """The skin interval learned from ``rgb [H, W, 3]`` with the shirt located by a *given*
+    ``shirt_hsi`` interval (the tracker's start-up: the shirt colour is configured, the skin and
+    lighting are learned). Raises ``ColorError`` when no usable skin is found."""
+    hsi = frame_hsi(rgb, imaging)
+    shirt_mask, count = _largest_central_region(_in(hsi, tuple(shirt_hsi)), _central_window(hsi.shape[:2]))
+    if count == 0:
+        raise ColorError("no region of the configured shirt colour in the middle of the image")
+    return learn_skin(hsi, shirt_mask)[0]

@@ -110,6 +110,7 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                 "per_stage_ms": {k: float(np.median(v)) if v else float("nan") for k, v in stage_ms.items()},
                 "frames_without_confident_estimate": int(unconfident),
                 "reinitialisations": tracker.reinitialisations,
+                "colors": tracker.color_note,
                 "particles": cfg.filter.particles, "likelihood": cfg.cues.likelihood,
                 "device": str(tracker.device), "fk": cfg.body.fk,
                 "versions": {"torchmocap": __version__, "torch": torch.__version__, "python": platform.python_version()},

@@ -28,7 +28,8 @@ from .config import ConfigError, TrackConfig
 from .cues import CueInputs, Likelihood, region_samples, sample_map
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
-from .imaging import BlobDetector, BlobObservation, ImageLine
+from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, find_shirt,
+                      local_blobs)
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
@@ -69,6 +70,14 @@ class FrameResult:
         return self.state == "tracking"
 
 
+def _merge_blobs(first: BlobObservation, second: BlobObservation) -> BlobObservation:
+    """Rows of ``first`` where present, else those of ``second``."""
+    use = first.present
+    pick = lambda a, b: torch.where(use.view(-1, *([1] * (a.dim() - 1))), a, b)  # noqa: E731
+    return BlobObservation(pick(first.positions_mm, second.positions_mm), first.present | second.present,
+                           pick(first.centroids_px, second.centroids_px), pick(first.areas_px, second.areas_px))
+
+
 class Tracker:
     """Markerless stereo tracker of one person (the paper's system, batched).
 
@@ -100,6 +109,8 @@ class Tracker:
         i = self.model.dof_names.index
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
         self.partitions = self._make_partitions() if t.partitioned else None
+        self.skin_background = SkinBackground() if t.skin_background else None
+        self.colors_learned, self.color_note = False, "configured colour intervals"
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
         self.reset()
@@ -131,27 +142,33 @@ class Tracker:
         self.last_blobs: BlobObservation | None = None
         self.reinitialisations = 0
 
-    def initial_particles(self, blobs: BlobObservation) -> torch.Tensor:
-        """``[N, D]`` particles around the pose implied by the head blob (or over the view).
+    def initial_particles(self, blobs: BlobObservation, shirt: ShirtAnchor | None = None) -> torch.Tensor:
+        """``[N, D]`` particles around a first guess of the root, arms anywhere in their limits.
 
-        Upright and roughly facing the camera: the pelvis sits torso_length + neck_to_head below
-        the head centre (the face blob's centroid is a little in front of it).
+        The guess comes from the shirt region seen in both images (its bottom is a little below
+        the pelvis), else from the face blob (the pelvis sits torso_length + neck_to_head below
+        the head centre), else it is spread over the whole view, 1.5-5 m away.
         """
         m, t, g = self.model, self.config.tracker, self.generator
         N, D = self.N, m.D
         dev = self.device
         u = torch.rand(N, D, generator=g, device=dev)
-        q = m.lower + u * (m.upper - m.lower)  # arms and neck anywhere within their limits
+        q = m.lower + u * (m.upper - m.lower)
         i = m.dof_names.index
         q[:, i("neck_yaw"):i("neck_roll") + 1] *= 0.3
         s = m.subject
-        if bool(blobs.present[0]):
+        noise = t.init_position_sigma_mm * torch.randn(N, 3, generator=g, device=dev)
+        if shirt is not None:
+            pelvis = shirt.bottom_mm.to(dev) + torch.tensor(
+                [0.0, -0.18 * s.torso_length, 0.3 * s.torso_depth_radius], device=dev)
+            q[:, 0:3] = pelvis + noise
+        elif bool(blobs.present[0]):
             head = blobs.positions_mm[0].to(dev)
             # the blob is the face, a little in front of and below the head centre (body table)
             face = m.spec.blob_points[0].offset(s)  # in the head frame: x forward, z up
             pelvis = head + torch.tensor([0.0, s.torso_length + face[2], face[0]], device=dev)
-            q[:, 0:3] = pelvis + t.init_position_sigma_mm * torch.randn(N, 3, generator=g, device=dev)
-        else:  # no head seen: anywhere in the view, 1.5-5 m away
+            q[:, 0:3] = pelvis + noise
+        else:
             z = 1500.0 + 3500.0 * torch.rand(N, generator=g, device=dev)
             half_w = z * self.rig.width / 2 / float(self.rig.left.K[0, 0])
             half_h = z * self.rig.height / 2 / float(self.rig.left.K[1, 1])
@@ -248,11 +265,93 @@ class Tracker:
         return edge_score * blob_term, edge_score, blob_error
 
     # ------------------------------------------------------------------ step
-    def _gate_blobs(self, blobs: BlobObservation) -> BlobObservation:
+    def _predicted_blob_points(self) -> torch.Tensor | None:
+        """``[3, 3]`` the last estimate's face and hand points (CPU), or None before one exists."""
+        if self.last_estimate is None:
+            return None
+        poses = self.model.link_poses(self.last_estimate[None].to(self.device))
+        return self.model.blob_points_from_links(poses)[0].cpu()
+
+    def _learn_colors(self, left: np.ndarray) -> None:
+        """Replace the image line's colour intervals by ones learned from this (left) image
+        (``colors.learn_colors``, automatic mode). A learned shirt hue range that misses the
+        configured one (a large wood panel taken for the shirt) is not trusted: then only the
+        skin is learned, with the shirt found by its configured colour."""
+        import dataclasses
+
+        from .colors import ColorError, learn_colors, learn_skin_for_shirt
+        from .imaging.hsi import hue_in_interval
+
+        self.colors_learned = True
+        imaging = self.config.imaging
+        try:
+            learned = learn_colors(left, imaging=imaging)
+            h_lo, h_hi = learned.shirt_hsi[:2]
+            mid = torch.tensor([h_lo, h_hi, 0.5 * (h_lo + h_hi) if h_lo <= h_hi else (0.5 * (h_lo + h_hi + 360)) % 360])
+            if bool(hue_in_interval(mid, *imaging.shirt_hsi[:2]).any()):
+                shirt, skin = tuple(learned.shirt_hsi), tuple(learned.skin_hsi)
+            else:
+                shirt, skin = imaging.shirt_hsi, tuple(learn_skin_for_shirt(left, imaging.shirt_hsi, imaging))
+        except ColorError as exc:
+            self.color_note = f"kept the configured colour intervals: {exc}"
+            return
+        self.image_line = ImageLine(dataclasses.replace(imaging, shirt_hsi=shirt, skin_hsi=skin))
+        r = lambda iv: tuple(round(float(v), 3) for v in iv)  # noqa: E731
+        self.color_note = f"learned from the first frame: shirt_hsi {r(shirt)}, skin_hsi {r(skin)}"
+
+    def find_blobs(self, maps, shirt: ShirtAnchor | None) -> BlobObservation:
+        """The frame's face and hand blobs.
+
+        Once the particle cloud has settled (5 frames after a (re-)initialisation) each blob is
+        searched near the last estimate's face and hand (``imaging.local_blobs``); a hand lost
+        there may still come from the global search if it lies within ``tracker.blob_gate_mm``
+        of its prediction. At (re-)initialisation the face is searched above the shirt; before
+        that, and for the hands at start-up, the paper's global search and labelling is used.
+        """
+        s = self.model.subject
+        radii = (0.8 * s.head_radius, s.hand_radius, s.hand_radius)
+        skin = maps.skin.cpu()
+        predicted = self._predicted_blob_points()
+        if self.skin_background is not None:
+            keep_out = None if predicted is None else self._blob_discs(predicted, radii, skin.shape[-2:])
+            skin = self.skin_background.update(skin, keep_out)
+        if self.q is not None and self.frames_since_init >= 5:
+            local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px)
+            if bool(local.present.all()):
+                return local
+            fallback = self._gate_blobs(self.blob_detector(skin, None, predicted), predicted)
+            return _merge_blobs(local, fallback)
+        blobs = self.blob_detector(skin, self.last_blobs, None)
+        if shirt is not None:  # the face just above the shirt's top, whatever global labelling said
+            face = self.model.spec.blob_points[0].offset(s)  # head frame: x forward, z up
+            guess = shirt.top_mm + torch.tensor([0.0, -(face[2] - 0.1 * s.torso_length), -face[0]])  # top ~ neck - 0.1 torso
+            predicted = torch.zeros(3, 3)
+            predicted[0] = guess
+            head = local_blobs(skin, self.rig, predicted, radii, active=torch.tensor([True, False, False]),
+                               max_epipolar_px=self.config.blobs.max_epipolar_px, window_factor=3.0)
+            # hands from the global search only within arm's reach of the shirt's shoulders
+            reach = s.upper_arm_length + s.forearm_length + s.hand_length + 150.0
+            shoulders = shirt.top_mm[None] + torch.tensor([[s.shoulder_width / 2, 0.0, 0.0],
+                                                           [-s.shoulder_width / 2, 0.0, 0.0]])
+            near = torch.cdist(blobs.positions_mm[1:], shoulders).min(-1).values < reach
+            keep = torch.cat((torch.tensor([False]), near))
+            blobs = _merge_blobs(head, BlobObservation(blobs.positions_mm * keep[:, None], blobs.present & keep,
+                                                       blobs.centroids_px * keep[:, None, None],
+                                                       blobs.areas_px * keep[:, None]))
+        return blobs
+
+    def _blob_discs(self, points_mm: torch.Tensor, radii_mm, size) -> torch.Tensor:
+        """``[C, 1, H, W]`` bool: discs of 2.5 projected radii around ``points_mm [3, 3]``."""
+        H, W = size
+        uv, z = self.rig.project_with_depth(points_mm.to(torch.float64))  # [3, C, 2], [3, C]
+        r = torch.tensor(radii_mm, dtype=torch.float64)[:, None] * float(self.rig.left.K[0, 0]) / z.clamp(min=100.0)
+        v = torch.arange(H, dtype=torch.float64)[:, None]
+        u = torch.arange(W, dtype=torch.float64)[None, :]
+        d2 = (u - uv[..., 0, None, None]) ** 2 + (v - uv[..., 1, None, None]) ** 2  # [3, C, H, W]
+        return (d2 < (2.5 * r[..., None, None]) ** 2).any(0)[:, None]
+
+    def _gate_blobs(self, blobs: BlobObservation, predicted: torch.Tensor) -> BlobObservation:
         """Drop blobs implausibly far from a confident track's prediction (mislabels, distractors)."""
-        if self.last_estimate is None or self.frames_since_init < self.config.tracker.init_frames:
-            return blobs
-        predicted = self.model.blob_points_from_links(self.model.link_poses(self.last_estimate[None].to(self.device)))[0].cpu()
         far = torch.linalg.norm(blobs.positions_mm - predicted, dim=-1) > self.config.tracker.blob_gate_mm
         keep = blobs.present & ~far
         return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
@@ -269,6 +368,8 @@ class Tracker:
             return FrameResult(index, time_s, q.clone(), kp, 0.0, 0.0, float("nan"), "missing",
                                BlobObservation.missing(), timings)
         t0 = time.perf_counter()
+        if self.config.tracker.learn_colors and not self.colors_learned:
+            self._learn_colors(left)
         pair = np.stack((left, right))  # [C, H, W, 3] uint8 RGB
         if self.config.imaging.backend == "opencv":
             maps = self.image_line(pair)
@@ -276,16 +377,13 @@ class Tracker:
             maps = self.image_line(torch.from_numpy(pair).to(self.device).permute(0, 3, 1, 2))
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
-        predicted = None
-        if self.last_estimate is not None and self.frames_since_init >= self.config.tracker.init_frames:
-            predicted = self.model.blob_points_from_links(self.model.link_poses(self.last_estimate[None].to(self.device)))[0].cpu()
-        blobs = self.blob_detector(maps.skin.cpu(), self.last_blobs, predicted)
-        blobs = self._gate_blobs(blobs)
+        shirt = find_shirt(maps.shirt, self.rig) if self.q is None else None
+        blobs = self.find_blobs(maps, shirt)
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 
         if self.q is None:
-            self.q, self.log_w = self.initial_particles(blobs), None
+            self.q, self.log_w = self.initial_particles(blobs, shirt), None
             self.frames_since_init = 0
         searching = self.frames_since_init < self.config.tracker.init_frames
         fn = self.make_log_likelihood(maps, blobs)

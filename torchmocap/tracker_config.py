@@ -40,6 +40,14 @@ class TrackerConfig:
     """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
     The silhouette barely changes when the torso leans toward the camera, so without a prior the
     lean drifts and takes the pelvis depth with it."""
+    learn_colors: bool = True
+    """Learn the skin colour interval from the first frame (``torchmocap.colors``, with the shirt
+    found by its configured colour) instead of using ``imaging.skin_hsi``: a generic skin
+    interval also takes wood, beige walls and posters. Set False when ``imaging`` holds
+    intervals learned for the subject and camera (``python -m torchmocap.colors``)."""
+    skin_background: bool = True
+    """Learn skin-coloured background (wood, beige, posters) over time and remove it from the
+    skin mask before the blob search (``imaging.SkinBackground``); the paper has no such step."""
     partitioned: bool = False
     """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
     (weighed by the torso's edges and the face blob), then each arm (its edges and its hand

@@ -46,10 +46,11 @@ class ImagingConfig:
     Default: a saturated blue shirt, hue 200-250 deg, S >= 0.35, I in 0.08-0.95 (wide in I so
     that shaded folds and the dark side of the torso stay foreground).
     """
-    skin_hsi: HSIInterval = (340.0, 50.0, 0.12, 0.65, 0.2, 0.98)
-    """Skin colour interval in HSI (head and hands). Default: hue 340 -> 50 deg (wraps through
-    red), S 0.12-0.65 (skin is moderately saturated; excludes grey and saturated red/orange), I
-    0.2-0.98 (excludes dark shadows).
+    skin_hsi: HSIInterval = (345.0, 34.0, 0.15, 0.42, 0.2, 0.98)
+    """Skin colour interval in HSI (head and hands). Default: hue 345 -> 34 deg (wraps through
+    red), S 0.15-0.42 (skin is moderately saturated: this excludes grey walls and floors below
+    and wood, orange and saturated reds above), I 0.2-0.98 (excludes dark shadows). Learn the
+    interval of a real person and camera with ``python -m torchmocap.colors``.
     """
     smooth_kernel: int = 3
     """Side of the square Gaussian kernel that smooths the input images (paper: 3 x 3). Odd."""

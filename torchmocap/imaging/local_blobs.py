@@ -1,0 +1,88 @@
+"""Skin blobs searched near where the model says the face and hands are.
+
+The paper finds blobs over the whole image and matches them across the pair; against walls of
+wood, beige and posters (skin-like colours) that global search mislabels background regions
+as the head or a hand. With a prediction (the tracker's last estimate, or the shirt for the
+face at start-up) each blob is looked for only in a window around its predicted projection in
+each image: the skin component containing or nearest the predicted pixel is taken, unless it
+is much larger than the body part can be (then it has merged with skin-coloured background and
+the blob counts as missing, the paper's c = 0). The two centroids must satisfy the epipolar
+constraint before they are triangulated.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+
+from .blobs import BlobObservation
+
+__all__ = ["local_blobs"]
+
+
+def _component_near(mask: np.ndarray, centre, half: int, max_area: float):
+    """Centroid and area of the skin component nearest ``centre`` in a window, or None."""
+    H, W = mask.shape
+    cu, cv_ = int(round(centre[0])), int(round(centre[1]))
+    x0, x1 = max(0, cu - half), min(W, cu + half + 1)
+    y0, y1 = max(0, cv_ - half), min(H, cv_ + half + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    crop = mask[y0:y1, x0:x1]
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    if n < 2:
+        return None
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    d2 = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2
+    d2 = np.where(labels > 0, d2, np.inf)
+    k = int(labels.flat[int(np.argmin(d2))])
+    if not np.isfinite(d2.min()) or d2.min() > half * half:
+        return None
+    area = float(stats[k, cv2.CC_STAT_AREA])
+    if area > max_area:  # merged with skin-coloured background
+        return None
+    return cents[k] + np.array([x0, y0]), area
+
+
+def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
+                max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5) -> BlobObservation:
+    """Find the face and hand blobs near their predictions.
+
+    Args:
+        skin: ``[2, 1, H, W]`` skin masks (left, right).
+        rig: the stereo rig.
+        predicted_mm: ``[3, 3]`` predicted face, left hand, right hand (mm, left camera frame).
+        radii_mm: three radii (mm) of the skin regions (head, hand, hand).
+        active: ``[3]`` bool, which rows to search (others are missing); None = all.
+        window_factor: half window = this times the projected radius.
+        area_factor: a component larger than this times the projected disc is background.
+    Returns:
+        ``BlobObservation`` (CPU tensors).
+    """
+    rig64 = rig.to(dtype=torch.float64)
+    masks = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
+    pred = torch.as_tensor(predicted_mm, dtype=torch.float64).cpu()
+    uv, z = rig64.project_with_depth(pred)  # [3, 2, 2], [3, 2]
+    focal = float(rig64.left.K[0, 0])
+    positions = torch.zeros(3, 3)
+    present = torch.zeros(3, dtype=torch.bool)
+    centroids = torch.zeros(3, 2, 2)
+    areas = torch.zeros(3, 2)
+    for k in range(3):  # the three named blobs (host-side image work, not the particle path)
+        if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
+            continue
+        r_px = float(radii_mm[k]) * focal / float(z[k].mean())
+        half = max(4, int(round(window_factor * r_px)))
+        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factor * np.pi * r_px ** 2) for c in range(2)]
+        if any(f is None for f in found):
+            continue
+        (cl, al), (cr, ar) = found
+        ul, ur = torch.tensor(cl, dtype=torch.float64), torch.tensor(cr, dtype=torch.float64)
+        if float(rig64.epipolar_distance(ul, ur)) > max_epipolar_px:
+            continue
+        positions[k] = rig64.triangulate(ul, ur).float()
+        present[k] = True
+        centroids[k] = torch.stack((ul, ur)).float()
+        areas[k] = torch.tensor([al, ar])
+    return BlobObservation(positions, present, centroids, areas)
