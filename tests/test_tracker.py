@@ -16,13 +16,13 @@ from torchmocap.tracker import Tracker
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
     out = tmp_path_factory.mktemp("scene") / "wave"
-    make_scene("procedural:wave", "clean", 1.2, 0, out, width=160, height=120)
+    make_scene("procedural:wave", "clean", 1.5, 0, out)
     return out
 
 
 def test_tracker_initialises_itself_and_converges(scene):
     seq = open_sequence(scene)
-    cfg = replace_path(TrackConfig(), "filter.particles", 300)
+    cfg = replace_path(TrackConfig(), "filter.particles", 400)
     cfg = replace_path(cfg, "tracker.device", "cpu")
     tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
     results = list(tracker.run(seq.frames()))
@@ -30,8 +30,9 @@ def test_tracker_initialises_itself_and_converges(scene):
     err = per_frame_error_mm(est, seq.truth_joints_mm)
     # no pose given: the first estimate comes from the particle cloud around the face blob
     assert results[0].state == "init"
-    assert np.median(err[-10:]) < 110.0, err.round()
-    assert err[-10:].mean() < err[:3].mean()
+    # seeds 0-2 gave medians of 60-65 mm over frames 10-44 (first frame: 210-250 mm)
+    assert np.median(err[10:]) < 100.0, err.round()
+    assert np.median(err[10:]) < 0.6 * err[0]
 
 
 def test_cli_writes_outputs_frame_by_frame(scene, tmp_path):
