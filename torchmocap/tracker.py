@@ -186,24 +186,29 @@ class Tracker:
         lean = q[:, self.lean_cols] / self.config.tracker.upright_sigma_rad
         return -0.5 * (lean * lean).sum(-1)
 
+    def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor) -> CueInputs:
+        """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
+        samples when Eq. 3 is used), the model's face and hand points, and the frame's maps and
+        blobs (``positions [3, 3]`` mm, ``present [3]``)."""
+        pose = self.model(q)
+        edges = sampler(pose.link_poses, with_normals=self.needs_normals)
+        region_uv = None
+        if self.needs_region:
+            a, b, half = sampler.part_axes(pose.link_poses)
+            region_uv = region_samples(a, b, half, n_along=8, n_across=3)
+        return CueInputs(
+            maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
+            edge_valid=edges.valid, region_uv=region_uv,
+            model_points_mm=self.model.blob_points_from_links(pose.link_poses),
+            blob_positions_mm=positions, blob_present=present)
+
     def make_log_likelihood(self, maps, blobs: BlobObservation):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs."""
-        model, sampler = self.model, self.sampler
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
-            pose = model(q)
-            edges = sampler(pose.link_poses, with_normals=self.needs_normals)
-            region_uv = None
-            if self.needs_region:
-                a, b, half = sampler.part_axes(pose.link_poses)
-                region_uv = region_samples(a, b, half, n_along=8, n_across=3)
-            inputs = CueInputs(
-                maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
-                edge_valid=edges.valid, region_uv=region_uv,
-                model_points_mm=model.blob_points_from_links(pose.link_poses),
-                blob_positions_mm=positions, blob_present=present)
+            inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
             return self.likelihood(inputs) + self.log_prior(q)
 
         return log_likelihood
@@ -217,7 +222,7 @@ class Tracker:
 
         from .cues import evaluate_log_likelihood
 
-        model, cfg = self.model, self.config.cues
+        cfg = self.config.cues
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         n_present = max(1, int(blobs.present.sum()))
@@ -231,17 +236,7 @@ class Tracker:
             present_k[row] = present[row]
 
             def factor(q, sampler=sampler, cfg_k=cfg_k, present_k=present_k, row=row):
-                pose = model(q)
-                edges = sampler(pose.link_poses, with_normals=self.needs_normals)
-                region_uv = None
-                if self.needs_region:
-                    a, b, half = sampler.part_axes(pose.link_poses)
-                    region_uv = region_samples(a, b, half, n_along=8, n_across=3)
-                inputs = CueInputs(
-                    maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
-                    edge_valid=edges.valid, region_uv=region_uv,
-                    model_points_mm=model.blob_points_from_links(pose.link_poses),
-                    blob_positions_mm=positions, blob_present=present_k)
+                inputs = self.cue_inputs(q, sampler, maps, positions, present_k)
                 log_l = evaluate_log_likelihood(cfg_k, self.likelihood.terms, inputs)
                 return log_l + self.log_prior(q) if row == 0 else log_l  # the root's stage
 
