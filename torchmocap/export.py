@@ -92,11 +92,13 @@ class Run:
 
     @property
     def fps(self) -> float:
-        """Frames per second from the median time step (30 when there is one frame)."""
+        """Frames per second over the whole run's time span (30 when there is one frame); the
+        span, not one rounded time step, keeps the rate exact to the written 1 us precision."""
         if len(self.time_s) < 2:
             return 30.0
-        dt = float(np.median(np.diff(self.time_s)))
-        return 1.0 / dt if dt > 0 else 30.0
+        steps = np.diff(self.frames)
+        span = float(self.time_s[-1] - self.time_s[0])
+        return float(np.sum(steps)) / span if span > 0 else 30.0
 
     def model(self):
         """The run's BodyModel in float64 (for exact exports)."""
