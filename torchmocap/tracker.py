@@ -314,7 +314,9 @@ class Tracker:
             local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px)
             if bool(local.present.all()):
                 return local
-            fallback = self._gate_blobs(self.blob_detector(skin, None, predicted), predicted)
+            # the paper's global search and labelling for what the local search missed, kept only
+            # where plausible (a wrongly folded arm's predicted hand is no guide to the real one)
+            fallback = self._gate_blobs(self.blob_detector(skin, None, None), predicted)
             return _merge_blobs(local, fallback)
         blobs = self.blob_detector(skin, self.last_blobs, None)
         if shirt is not None:  # the face just above the shirt's top, whatever global labelling said
@@ -346,8 +348,17 @@ class Tracker:
         return (d2 < (2.5 * r[..., None, None]) ** 2).any(0)[:, None]
 
     def _gate_blobs(self, blobs: BlobObservation, predicted: torch.Tensor) -> BlobObservation:
-        """Drop blobs implausibly far from a confident track's prediction (mislabels, distractors)."""
-        far = torch.linalg.norm(blobs.positions_mm - predicted, dim=-1) > self.config.tracker.blob_gate_mm
+        """Drop implausible blobs (mislabels, distractors): a face farther than
+        ``tracker.blob_gate_mm`` from the predicted one, a hand out of reach of the estimate's
+        shoulder on its side. The hands are gated by reach, not by their predicted positions,
+        so that a hand blob can pull a wrongly folded arm back."""
+        s = self.model.subject
+        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 100.0
+        kp = self.model.keypoints(self.last_estimate[None].to(self.device))[0].cpu()
+        names = self.model.keypoint_names
+        anchors = torch.stack((predicted[0], kp[names.index("left_shoulder")], kp[names.index("right_shoulder")]))
+        limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
+        far = torch.linalg.norm(blobs.positions_mm - anchors, dim=-1) > limits
         keep = blobs.present & ~far
         return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
                                blobs.areas_px * keep[:, None])

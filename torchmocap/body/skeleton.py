@@ -124,7 +124,8 @@ def _arm_segments(side: str) -> tuple[Segment, ...]:
                     Dof(f"{side}_shoulder_rot", (0, 0, sign), -1.6, 1.6, 0.0, noise=0.08),
                 )),
         Segment(f"{side}_forearm", f"{side}_upper_arm", lambda s: (0.0, 0.0, -s.upper_arm_length), (
-            Dof(f"{side}_elbow", (0, -1, 0), 0.0, 2.7, 0.2, noise=0.1),
+            # 2.5 rad (145 deg) is about the most a clothed arm bends
+            Dof(f"{side}_elbow", (0, -1, 0), 0.0, 2.5, 0.2, noise=0.1),
         )),
     )
 

@@ -21,8 +21,9 @@ from .blobs import BlobObservation
 __all__ = ["local_blobs"]
 
 
-def _component_near(mask: np.ndarray, centre, half: int, max_area: float):
-    """Centroid and area of the skin component nearest ``centre`` in a window, or None."""
+def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_area: float = 0.0):
+    """Centroid and area of the skin component nearest ``centre`` in a window, or None (also
+    when that component is smaller than ``min_area`` or larger than ``max_area``)."""
     H, W = mask.shape
     cu, cv_ = int(round(centre[0])), int(round(centre[1]))
     x0, x1 = max(0, cu - half), min(W, cu + half + 1)
@@ -40,13 +41,14 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float):
     if not np.isfinite(d2.min()) or d2.min() > half * half:
         return None
     area = float(stats[k, cv2.CC_STAT_AREA])
-    if area > max_area:  # merged with skin-coloured background
+    if area > max_area or area < min_area:  # merged with skin-coloured background, or a fragment
         return None
     return cents[k] + np.array([x0, y0]), area
 
 
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
-                max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5) -> BlobObservation:
+                max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
+                min_area_factor: float = 0.25) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -57,6 +59,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         active: ``[3]`` bool, which rows to search (others are missing); None = all.
         window_factor: half window = this times the projected radius.
         area_factor: a component larger than this times the projected disc is background.
+        min_area_factor: a component smaller than this times the projected disc is a fragment
+            (the anti-aliased rim of a skin-coloured poster, noise), not a face or hand.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
@@ -74,7 +78,9 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             continue
         r_px = float(radii_mm[k]) * focal / float(z[k].mean())
         half = max(4, int(round(window_factor * r_px)))
-        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factor * np.pi * r_px ** 2) for c in range(2)]
+        disc = np.pi * r_px ** 2
+        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factor * disc, min_area_factor * disc)
+                 for c in range(2)]
         if any(f is None for f in found):
             continue
         (cl, al), (cr, ar) = found
