@@ -98,7 +98,7 @@ class Run:
             return 30.0
         steps = np.diff(self.frames)
         span = float(self.time_s[-1] - self.time_s[0])
-        return float(np.sum(steps)) / span if span > 0 else 30.0
+        return round(float(np.sum(steps)) / span, 6) if span > 0 else 30.0  # times are written to 1 us
 
     def model(self):
         """The run's BodyModel in float64 (for exact exports)."""
