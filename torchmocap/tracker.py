@@ -317,6 +317,12 @@ class Tracker:
             # the paper's global search and labelling for what the local search missed, kept only
             # where plausible (a wrongly folded arm's predicted hand is no guide to the real one)
             fallback = self._gate_blobs(self.blob_detector(skin, None, None), predicted)
+            # a blob the local search has already given a row (the face taken as a hand) is not reused
+            d = torch.cdist(fallback.positions_mm, local.positions_mm)  # [3, 3]
+            taken = ((d < 150.0) & local.present[None, :]).any(-1)
+            keep = fallback.present & ~taken
+            fallback = BlobObservation(fallback.positions_mm * keep[:, None], keep,
+                                       fallback.centroids_px * keep[:, None, None], fallback.areas_px * keep[:, None])
             return _merge_blobs(local, fallback)
         blobs = self.blob_detector(skin, self.last_blobs, None)
         if shirt is not None:  # the face just above the shirt's top, whatever global labelling said
