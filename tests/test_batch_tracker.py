@@ -1,0 +1,143 @@
+"""BatchTracker: S sequences in one batched filter behave like S Trackers run one by one."""
+
+import numpy as np
+import pytest
+import torch
+
+from torchmocap.batch_tracker import BatchTracker, batch_key
+from torchmocap.config import ConfigError, TrackConfig, replace_path
+from torchmocap.io import open_sequence
+from torchmocap.metrics import per_frame_error_mm
+from torchmocap.synth.scene import make_scene
+from torchmocap.tracker import Tracker
+
+SCENES = {"wave": ("procedural:wave", "clean", 3), "turn": ("procedural:turn", "clean", 3)}
+
+
+def tiny_scene(tmp_path_factory, name):
+    """A 1 s, 160 x 120 scene, rendered once per test session (shared by the test modules)."""
+    out = tmp_path_factory.getbasetemp() / "tiny_scenes" / name
+    if not (out / "meta.yaml").is_file():
+        motion, level, seed = SCENES[name]
+        make_scene(motion, level, 1.0, seed, out, width=160, height=120)
+    return out
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    return {name: open_sequence(tiny_scene(tmp_path_factory, name)) for name in SCENES}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def _cfg(particles, seed=0, init_frames=None):
+    cfg = replace_path(TrackConfig(), "filter.particles", particles)
+    if init_frames is not None:  # a short search phase: reach tracking within a few frames
+        cfg = replace_path(cfg, "tracker.init_frames", init_frames)
+    return replace_path(replace_path(cfg, "tracker.device", "cpu"), "tracker.seed", seed)
+
+
+def _tracker(seq, particles, seed=0, init_frames=None):
+    return Tracker(_cfg(particles, seed, init_frames), seq.rig, seq.subject, seq.fps)
+
+
+def _errors(results, seq):
+    est = np.stack([r.keypoints_mm.numpy() for r in results])
+    return per_frame_error_mm(est, seq.truth_joints_mm[:len(results)])
+
+
+def test_one_sequence_reproduces_the_tracker(scenes):
+    """S = 1 draws the same random numbers in the same order as Tracker.step: same particles,
+    estimates and states, through initialisation, the switch to tracking and a missing frame."""
+    seq = scenes["wave"]
+    frames = list(seq.frames(0, 12))
+    serial, batch = _tracker(seq, 80, init_frames=6), BatchTracker([_tracker(seq, 80, init_frames=6)])
+    for f in frames:
+        left, right = (None, None) if f.index == 3 else (f.left, f.right)
+        a = serial.step(left, right, f.index, f.time_s)
+        (b,) = batch.step([(left, right)], f.index, f.time_s)
+        assert (a.state, a.index) == (b.state, b.index)
+        torch.testing.assert_close(b.q, a.q, rtol=0, atol=1e-5)
+        torch.testing.assert_close(b.keypoints_mm, a.keypoints_mm, rtol=0, atol=1e-3)
+        assert b.confidence == pytest.approx(a.confidence, abs=1e-5)
+        assert torch.equal(a.blobs.present, b.blobs.present)
+    assert a.state == "tracking"
+    torch.testing.assert_close(batch.q[0], serial.q, rtol=0, atol=1e-4)
+
+
+def test_two_sequences_track_like_serial(scenes):
+    """Two sequences in one batch (S = 2) track to errors like those of the two runs one by one.
+
+    Threshold: at N = 120 the error over the last 10 of 24 frames of one run spreads by ~40 mm (std)
+    from seed to seed on these scenes, so the mean over the two sequences of one mode has a
+    standard error of ~28 mm and the difference of the two modes' means ~40 mm; 120 mm is 3 of
+    those. ``tests/test_evaluate.py`` compares 4 runs per mode.
+    """
+    names, n, T = ("wave", "turn"), 120, 24
+    batch = BatchTracker([_tracker(scenes[name], n) for name in names])
+    frames = {name: list(scenes[name].frames(0, T)) for name in names}
+    batched = [[], []]
+    for i in range(T):
+        for k, r in enumerate(batch.step([(frames[name][i].left, frames[name][i].right) for name in names], i)):
+            batched[k].append(r)
+    assert batch.q.shape == (2, n, batch.D)
+    err_b = np.array([_errors(batched[k], scenes[name])[-10:].mean() for k, name in enumerate(names)])
+    err_s = np.array([_errors(list(_tracker(scenes[name], n).run(frames[name])), scenes[name])[-10:].mean()
+                      for name in names])
+    assert all(r.state == "tracking" for k in range(2) for r in batched[k][20:])  # init_frames = 20
+    assert err_b.max() < 400.0, (err_b.round(), err_s.round())  # both near the person (the filter ran)
+    assert abs(err_b.mean() - err_s.mean()) < 120.0, (err_b.round(), err_s.round())
+
+
+def test_rows_in_different_phases_and_lengths(scenes):
+    """A row re-initialised mid-run searches (annealed filter) while the others track, in the
+    same frame; a sequence that has ended rests (None)."""
+    seq = scenes["wave"]
+    batch = BatchTracker([_tracker(seq, 40, s, init_frames=3) for s in range(3)])
+    frames = list(seq.frames(0, 8))
+    for f in frames[:4]:
+        out = batch.step([(f.left, f.right)] * 3, f.index)
+    assert all(r.state == "tracking" for r in out)
+    batch.trackers[1].q = None  # as the Tracker does after a loss
+    q_before = batch.q[2].clone()
+    f = frames[4]
+    out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
+    assert [r.state if r else None for r in out] == ["tracking", "init", None]
+    assert batch.trackers[1].frames_since_init == 1 and batch.trackers[0].frames_since_init == 5
+    assert torch.equal(batch.q[2], q_before)  # the ended row did not move
+    for f in frames[5:7]:
+        out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
+    assert out[1].state == "init" and out[0].state == "tracking"
+    assert batch.trackers[1].q is not None and batch.trackers[1].log_w is not None
+    assert np.isfinite(out[1].keypoints_mm.numpy()).all()
+
+
+def test_chunked_likelihood_equals_one_call(scenes):
+    """Chunks of the particles of all rows (chunk_particles) give the same particles."""
+    seq = scenes["wave"]
+    a = BatchTracker([_tracker(seq, 40, s, init_frames=2) for s in range(2)])
+    b = BatchTracker([_tracker(seq, 40, s, init_frames=2) for s in range(2)], chunk_particles=30)  # 15 + 15 + 10
+    for f in seq.frames(0, 4):
+        ra, rb = a.step([(f.left, f.right)] * 2, f.index), b.step([(f.left, f.right)] * 2, f.index)
+        torch.testing.assert_close(b.q, a.q, rtol=0, atol=1e-4)
+        assert [r.state for r in ra] == [r.state for r in rb]
+    with pytest.raises(ValueError, match="chunk_particles"):
+        BatchTracker([_tracker(seq, 40)], chunk_particles=0)
+
+
+def test_incompatible_trackers_are_refused(scenes):
+    a = _tracker(scenes["wave"], 50)
+    assert batch_key(a) == batch_key(_tracker(scenes["turn"], 50, seed=7))  # same subject and rig
+    with pytest.raises(ConfigError, match="differ"):
+        BatchTracker([a, _tracker(scenes["wave"], 60)])
+    part = replace_path(_cfg(50), "tracker.partitioned", True)
+    with pytest.raises(ConfigError, match="partitioned"):
+        BatchTracker([Tracker(part, scenes["wave"].rig, scenes["wave"].subject, scenes["wave"].fps)])
+    with pytest.raises(ValueError, match="2 entries"):
+        BatchTracker([a, _tracker(scenes["wave"], 50, 1)]).step([None])
