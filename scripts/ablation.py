@@ -5,9 +5,10 @@
         --likelihoods eq2 eq6 eq3 eq9 eq2+eq3 eq6+eq9 --runs 3 --out ablation
 
 For every likelihood x N it runs ``torchmocap.evaluate.evaluate`` on the suite (every sequence
-with ground truth, seeds 0..R-1; batched unless --serial) into OUT/<likelihood>/N<N>/, then
-writes OUT/ablation.md (tables), OUT/ablation.csv, OUT/ablation.json and OUT/ablation.png
-(MPJPE and PCK@100 against N, log x axis, one line per likelihood, whiskers: std over runs).
+with ground truth, seeds 0..R-1; --batched / --serial as in ``torchmocap.evaluate``) into
+OUT/<likelihood>/N<N>/, then writes OUT/ablation.md (tables), OUT/ablation.csv,
+OUT/ablation.json and OUT/ablation.png (MPJPE and PCK@100 against N, log x axis, one line per
+likelihood, whiskers: std over runs).
 
 Edge-only likelihoods (eq1, eq2, eq6) and the region cue alone (eq3) have no cue that says
 where the person is, so on their own they could not initialise from nothing; the tracker's
@@ -107,7 +108,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None)
     ap.add_argument("--max-frames", type=int, default=None)
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None)
-    ap.add_argument("--serial", action="store_true", help="one run at a time instead of batched")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--batched", dest="batched", action="store_true", default=None,
+                      help="runs in batched filters (default on CUDA)")
+    mode.add_argument("--serial", dest="batched", action="store_false", help="one run at a time (default on the CPU)")
     ap.add_argument("--max-batch", type=int, default=8)
     ap.add_argument("--max-batch-particles", type=int, default=12000,
                     help="cap on S x N particles per batch (memory); the batch size is min(--max-batch, this / N)")
@@ -127,7 +131,8 @@ def main(argv=None) -> int:
     if args.device:
         base = replace_path(base, "tracker.device", args.device)
     particles = sorted(args.particles)
-    note = (f"{args.runs} runs per sequence, {'serial' if args.serial else 'batched'}, "
+    mode = {True: "batched", False: "serial", None: "batched on CUDA, serial on the CPU"}[args.batched]
+    note = (f"{args.runs} runs per sequence, {mode}, "
             f"{'all' if args.max_frames is None else args.max_frames} frames per sequence, suite "
             f"{', '.join(args.suite)}. Edge-only and region-only likelihoods start from the tracker's "
             "initialisation (root placed from the shirt region or the face blob); they could not find "
@@ -138,7 +143,7 @@ def main(argv=None) -> int:
             cfg = replace_path(replace_path(base, "cues.likelihood", lik), "filter.particles", n)
             folder = out / lik.replace("+", "_") / f"N{n}"
             t0 = time.perf_counter()
-            res = evaluate(args.suite, folder, cfg, args.runs, batched=not args.serial, max_frames=args.max_frames,
+            res = evaluate(args.suite, folder, cfg, args.runs, batched=args.batched, max_frames=args.max_frames,
                            max_batch=max(1, min(args.max_batch, args.max_batch_particles // n)), plots=False, quiet=True)
             cells[(lik, n)] = {k: res["aggregate"]["overall"][k] for k in KEYS}
             m = cells[(lik, n)]["mpjpe_mm"]

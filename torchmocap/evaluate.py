@@ -15,9 +15,13 @@ OUT/runs/<sequence>/run<r>/   the tracker's outputs of each run (poses.csv, join
                     summary.json, config.yaml; DESIGN.md §5)
 ```
 
-``--batched`` (the default) runs several sequences and seeds as one batched particle filter
-(``BatchTracker``, state ``[S, N, D]``), as many at a time as share subject, calibration and fps
-(at most ``--max-batch``); ``--serial`` runs them one by one through ``track.track_sequence``.
+``--batched`` runs several sequences and seeds as one batched particle filter (``BatchTracker``,
+state ``[S, N, D]``), as many at a time as share subject, calibration and fps (at most
+``--max-batch``); ``--serial`` runs them one by one through ``track.track_sequence``. The
+default is batched on CUDA and serial on the CPU: on the 2-core CPU machine batching measured
+0.9-1.2x (the particle work grows with S x N and the per-sequence image line and blob search
+cannot be shared), and a serial run's result depends only on its own seed, while a batched
+run's particles also depend on which runs share its batch (one generator per batch).
 Every number in the tables is computed from the written ``joints.csv`` / ``poses.csv`` by
 ``metrics.summarise``, so both modes are measured alike. fps is sequence frames per second of
 wall time, end to end (reading images and writing outputs included); for a batch it is the
@@ -457,9 +461,11 @@ def plot_results(results: dict, out: Path) -> list[Path]:
 
 
 # --------------------------------------------------------------------------- driver
-def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool = True, max_frames: int | None = None,
+def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool | None = None, max_frames: int | None = None,
              max_batch: int = 8, plots: bool = True, quiet: bool = True, log: Callable = print) -> dict:
     """Evaluate ``cfg`` on the sequences of ``paths``; writes OUT (see the module docstring).
+
+    ``batched``: True (``run_batched``), False (``run_serial``), None: batched on CUDA only.
 
     Returns:
         the results dict (as in results.json): ``config``, ``runs`` (one record per run, see
@@ -476,6 +482,8 @@ def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool = True, max
         log(f"skipping {s}: no truth/joints.csv")
     if not jobs:
         raise SequenceError("no sequence with ground truth (truth/joints.csv) to evaluate")
+    if batched is None:  # the default: batched where it pays (see the module docstring)
+        batched = resolve_device(cfg.tracker.device).type == "cuda"
     if batched and cfg.tracker.partitioned:
         log("note: partitioned sampling is not batched; running serially")
         batched = False
@@ -512,9 +520,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--likelihood", default=None, help="override cues.likelihood, e.g. eq6+eq9, eq2+eq3")
     ap.add_argument("--max-frames", type=int, default=None, help="track only the first K frames of each sequence")
     mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--batched", dest="batched", action="store_true", default=True,
-                      help="several sequences and seeds in one batched filter (default)")
-    mode.add_argument("--serial", dest="batched", action="store_false", help="one run at a time (track_sequence)")
+    mode.add_argument("--batched", dest="batched", action="store_true", default=None,
+                      help="several sequences and seeds in one batched filter (default on CUDA)")
+    mode.add_argument("--serial", dest="batched", action="store_false",
+                      help="one run at a time with track_sequence (default on the CPU)")
     ap.add_argument("--max-batch", type=int, default=8, help="most runs per batch (memory: S x N particles)")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     ap.add_argument("--no-plots", action="store_true")

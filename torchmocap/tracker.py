@@ -311,7 +311,8 @@ class Tracker:
             keep_out = None if predicted is None else self._blob_discs(predicted, radii, skin.shape[-2:])
             skin = self.skin_background.update(skin, keep_out)
         if self.q is not None and self.frames_since_init >= 5:
-            local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px)
+            local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
+                                area_factor=(4.0, 2.5, 2.5))  # the face blob includes the neck
             if bool(local.present.all()):
                 return local
             # the paper's global search and labelling for what the local search missed, kept only
@@ -320,6 +321,9 @@ class Tracker:
             # a blob the local search has already given a row (the face taken as a hand) is not reused
             d = torch.cdist(fallback.positions_mm, local.positions_mm)  # [3, 3]
             taken = ((d < 150.0) & local.present[None, :]).any(-1)
+            # nor is a "hand" where the face should be
+            near_face = torch.linalg.norm(fallback.positions_mm - predicted[0], dim=-1) < 200.0
+            taken |= near_face & torch.tensor([False, True, True])
             keep = fallback.present & ~taken
             fallback = BlobObservation(fallback.positions_mm * keep[:, None], keep,
                                        fallback.centroids_px * keep[:, None, None], fallback.areas_px * keep[:, None])

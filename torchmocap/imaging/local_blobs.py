@@ -58,7 +58,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         radii_mm: three radii (mm) of the skin regions (head, hand, hand).
         active: ``[3]`` bool, which rows to search (others are missing); None = all.
         window_factor: half window = this times the projected radius.
-        area_factor: a component larger than this times the projected disc is background.
+        area_factor: a component larger than this times the projected disc is background; a
+            float or one per row (the face blob includes the neck).
         min_area_factor: a component smaller than this times the projected disc is a fragment
             (the anti-aliased rim of a skin-coloured poster, noise), not a face or hand.
     Returns:
@@ -79,7 +80,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         r_px = float(radii_mm[k]) * focal / float(z[k].mean())
         half = max(4, int(round(window_factor * r_px)))
         disc = np.pi * r_px ** 2
-        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factor * disc, min_area_factor * disc)
+        factor = float(np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))[k])
+        found = [_component_near(masks[c], uv[k, c].numpy(), half, factor * disc, min_area_factor * disc)
                  for c in range(2)]
         if any(f is None for f in found):
             continue

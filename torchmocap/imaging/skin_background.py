@@ -21,35 +21,34 @@ class SkinBackground:
     Args:
         rate: weight of a new frame in the running mean (1 / frames of memory).
         threshold: mean skin frequency above which a pixel is background.
-        warmup_frames: frames before the model starts removing anything.
     """
 
-    def __init__(self, rate: float = 1.0 / 30.0, threshold: float = 0.85, warmup_frames: int = 10):
-        self.rate, self.threshold, self.warmup = rate, threshold, warmup_frames
+    def __init__(self, rate: float = 1.0 / 30.0, threshold: float = 0.85):
+        self.rate, self.threshold = rate, threshold
         self.mean: torch.Tensor | None = None
-        self.frames = 0
 
     def reset(self) -> None:
-        self.mean, self.frames = None, 0
+        self.mean = None
 
     def update(self, skin: torch.Tensor, keep_out: torch.Tensor | None = None) -> torch.Tensor:
         """Learn from ``skin [C, 1, H, W]`` and return it with the background removed.
 
+        The running mean starts at zero, so a pixel must be skin for about
+        ``log(1 - threshold) / log(1 - rate)`` frames (57 with the defaults) before it counts as
+        background. Nothing is learned from a frame without ``keep_out``: before the first
+        prediction the face and hands could be anywhere, and a face that keeps still (as it
+        does at start-up) must not become background.
+
         Args:
             skin: the frame's skin masks, {0, 1}.
             keep_out: ``[C, 1, H, W]`` bool, pixels not to learn from (the predicted face and
-                hands), or None.
+                hands), or None (learn nothing).
         Returns:
             ``[C, 1, H, W]`` skin masks without the learned background.
         """
         if self.mean is None or self.mean.shape != skin.shape:
-            self.mean = skin.clone()
-            self.frames = 1
-            return skin
+            self.mean = torch.zeros_like(skin)
         background = self.mean > self.threshold
-        new = torch.lerp(self.mean, skin, self.rate)
-        self.mean = new if keep_out is None else torch.where(keep_out, self.mean, new)
-        self.frames += 1
-        if self.frames <= self.warmup:
-            return skin
+        if keep_out is not None:
+            self.mean = torch.where(keep_out, self.mean, torch.lerp(self.mean, skin, self.rate))
         return skin * (~background).to(skin.dtype)
