@@ -35,6 +35,12 @@ def test_rejects_unknown_keys_and_wrong_types(data, key):
     assert "preset.yaml" in str(err.value) and f"'{key}'" in str(err.value)
 
 
+@pytest.mark.parametrize("value", [0.0, 2.0, "low"])
+def test_rejects_a_depth_weight_outside_the_unit_interval(value):
+    with pytest.raises(ConfigError, match=r"preset.yaml.*cues.blob_depth_weight"):
+        config_from_dict({"cues": {"blob_depth_weight": value}}, "preset.yaml")
+
+
 def test_file_errors(tmp_path):
     with pytest.raises(ConfigError, match="not found"):
         load_config(tmp_path / "missing.yaml")

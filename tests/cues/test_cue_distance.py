@@ -23,10 +23,11 @@ def test_eq5_matches_reference():
     torch.testing.assert_close(log_p_distance(fk, ck, 1.0), torch.tensor(refk, dtype=torch.float64))
 
 
-def _ref_eq9(f, c, present, sigma):
+def _ref_eq9(f, c, present, sigma, depth_weight=1.0):
     out = []
+    w = (1.0, 1.0, depth_weight)
     for i in range(f.shape[0]):
-        num = sum(sum((float(f[i, j, k]) - float(c[j, k])) ** 2 for k in range(3))
+        num = sum(sum(w[k] * (float(f[i, j, k]) - float(c[j, k])) ** 2 for k in range(3))
                   for j in range(3) if present[j])
         den = sum(bool(p) for p in present)
         out.append(0.0 if den == 0 else -num / den / (2 * sigma**2))
@@ -46,6 +47,23 @@ def test_eq9_matches_reference_for_every_missing_pattern(present):
     # positions of missing blobs do not matter
     c2 = torch.where(p.unsqueeze(-1), c, torch.full_like(c, 1e6))
     torch.testing.assert_close(log_p_distance_missing(f, c2, p, 60.0), got)
+
+
+@pytest.mark.parametrize("depth_weight", [0.1, 0.5])
+def test_eq9_depth_weight_scales_only_the_z_term(depth_weight):
+    g = torch.Generator().manual_seed(3)
+    f = torch.randn(6, 3, 3, generator=g, dtype=torch.float64) * 100
+    c = torch.randn(3, 3, generator=g, dtype=torch.float64) * 100
+    p = torch.tensor([True, False, True])
+    got = log_p_distance_missing(f, c, p, 60.0, depth_weight)
+    torch.testing.assert_close(got, _ref_eq9(f, c, [True, False, True], 60.0, depth_weight))
+    # a pure depth offset costs depth_weight times what the same lateral offset costs
+    f0 = torch.zeros(1, 3, 3, dtype=torch.float64)
+    cz = torch.tensor([[0.0, 0, 50], [0, 0, 50], [0, 0, 50]], dtype=torch.float64)
+    cx = cz[:, [2, 1, 0]]
+    ones = torch.ones(3, dtype=torch.bool)
+    ratio = log_p_distance_missing(f0, cz, ones, 60.0, depth_weight) / log_p_distance_missing(f0, cx, ones, 60.0, depth_weight)
+    assert ratio.item() == pytest.approx(depth_weight)
 
 
 def test_eq9_normalises_by_the_number_of_present_blobs():

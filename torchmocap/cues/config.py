@@ -105,10 +105,18 @@ class CueConfig:
 
     sigma_d_mm: float = 60.0
     """sigma_d of Eq. 9 (mm). Triangulating a blob centroid at 2.5 m with a 110 mm baseline and
-    f ~ 380 px moves it by z^2 / (f b) ~ 150 mm in depth per pixel of disparity, and a face
-    centroid is ~50 mm in front of the head centre; with 60 mm a mean error of 60 mm costs
+    f ~ 380 px moves it by z^2 / (f b) ~ 150 mm in depth per pixel of disparity (measured on the
+    rendered scenes: face blobs 0-70 mm deeper than the model's face point, depth spread
+    10-80 mm, lateral spread under 10 mm); with 60 mm a mean error of 60 mm costs
     0.5 nat, 120 mm 2 nats and 200 mm 5.6 nats, so the cue drags the particles toward the
     blobs (the paper's aim) without overruling the edge cue within the blobs' own noise."""
+
+    blob_depth_weight: float = 1.0
+    """Weight of the squared depth difference in Eq. 9's distances (1 = the paper's Euclidean
+    distance). A blob's lateral position is known to about z / f ~ 7 mm per pixel at 2.5 m,
+    its depth only to z^2 / (f b) ~ 150 mm per pixel of disparity, so its depth is the
+    weakest number the tracker reads; a weight below 1 keeps a noisy blob depth from dragging
+    the body back and forth."""
 
     sigma_search_px: float = 1.0
     """sigma of Eq. 1 (pixels). With mu_px = 5 the exponent spans mu^2 / (2 sigma^2) = 12.5
@@ -139,6 +147,9 @@ class CueConfig:
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"cues.{key} must be a positive number, got {value!r}")
+        w = self.blob_depth_weight
+        if not isinstance(w, (int, float)) or isinstance(w, bool) or not 0 < w <= 1:
+            raise ValueError(f"cues.blob_depth_weight must be a number in (0, 1], got {w!r}")
         if not isinstance(self.search_px, int) or isinstance(self.search_px, bool) or self.search_px < 0:
             raise ValueError(f"cues.search_px must be an integer >= 0, got {self.search_px!r}")
         if self.sample_mode not in SAMPLE_MODES:

@@ -52,11 +52,15 @@ def log_p_distance_missing(
     blob_positions_mm: torch.Tensor,
     present: torch.Tensor,
     sigma_d_mm: float,
+    depth_weight: float = 1.0,
 ) -> torch.Tensor:
     """Eq. 9: 3-D distance cue p'_d with missing blobs (mean over the present ones).
 
     log p'_d(z|s) = -1 / (2 sigma_d^2) * sum_i d_i(s, c_i) / sum_i g(c_i),
     d_i = |f_i(s) - c_i|^2 where blob i is present (Eq. 7), else 0; g(c_i) = present_i (Eq. 8).
+    With ``depth_weight`` w < 1 the squared distance is dx^2 + dy^2 + w dz^2 (z: the left
+    camera's optical axis), a Mahalanobis distance for blobs whose depth, triangulated from a
+    short baseline, is far less certain than their image position; w = 1 is the paper's.
 
     Args:
         model_points_mm: ``[N, 3, 3]`` (or ``[..., N, K, 3]``) model head, left hand, right hand.
@@ -64,6 +68,7 @@ def log_p_distance_missing(
             the same order; values of missing blobs are ignored (may be anything finite).
         present: ``[3]`` (or ``[..., 1, K]``) bool, which blobs were found.
         sigma_d_mm: sigma_d (mm).
+        depth_weight: weight of the squared depth (z) difference, in (0, 1].
     Returns:
         ``[N]`` (or ``[..., N]``); exactly 0 where no blob is present.
 
@@ -76,7 +81,11 @@ def log_p_distance_missing(
         raise ValueError(f"model_points_mm must have shape [N, K, 3], got {tuple(model_points_mm.shape)}")
     present = present.to(torch.bool)
     # Eq. 7: d_i(s, c_i) = |f_i(s) - c_i|^2 where c_i is present, 0 otherwise
-    d = (model_points_mm - blob_positions_mm).square().sum(-1)  # [..., N, K]
+    diff_sq = (model_points_mm - blob_positions_mm).square()  # [..., N, K, 3]
+    if depth_weight == 1.0:
+        d = diff_sq.sum(-1)  # [..., N, K]
+    else:
+        d = diff_sq[..., 0] + diff_sq[..., 1] + depth_weight * diff_sq[..., 2]
     d = torch.where(present, d, torch.zeros((), dtype=d.dtype, device=d.device))
     # Eq. 8: sum_i g(c_i), the number of present blobs (at least 1, so no blob gives 0 / 1 = 0)
     count = present.sum(-1).clamp(min=1).to(d.dtype)

@@ -172,7 +172,7 @@ def evaluate_log_likelihood(
     if "eq9" in terms:
         f, c, present = _need(inputs, "eq9", "model_points_mm", "blob_positions_mm", "blob_present")
         # Eq. 9
-        parts.append(log_p_distance_missing(f, c, present, cfg.sigma_d_mm))
+        parts.append(log_p_distance_missing(f, c, present, cfg.sigma_d_mm, cfg.blob_depth_weight))
     if not parts:
         raise ValueError(f"no known likelihood term in {sorted(terms)}")
     # Eq. 4 / Eq. 10: the product of the cues is the sum of their log-likelihoods
