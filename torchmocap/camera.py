@@ -131,8 +131,10 @@ class PinholeCamera:
     def undistort(self, uv: torch.Tensor, iterations: int = 50) -> torch.Tensor:
         """Distorted pixels ``[..., 2]`` -> undistorted normalised coordinates ``[..., 2]``.
 
-        Fixed-point iteration as in ``cv2.undistortPoints``, followed by two Newton steps
-        (through autograd-free finite Jacobian) so round trips hold to ~1e-12 in float64.
+        Fixed-point iteration as in ``cv2.undistortPoints`` until the update is below 1e-13
+        (mild distortion: ~8 iterations); where it has not converged within ``iterations``
+        (strong distortion, far corners) two Newton steps with a numeric Jacobian follow, so
+        round trips hold to ~1e-12 in float64 either way.
         """
         K_inv = torch.linalg.inv(self.K)
         ones = torch.ones_like(uv[..., :1])
@@ -141,6 +143,7 @@ class PinholeCamera:
             return xy_d
         k1, k2, p1, p2, k3, k4, k5, k6 = self.dist.unbind(0)
         xy = xy_d.clone()
+        converged = False
         for it in range(iterations):
             previous = xy
             x, y = xy[..., 0], xy[..., 1]
@@ -150,8 +153,11 @@ class PinholeCamera:
             dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
             xy = torch.stack(((xy_d[..., 0] - dx) * icdist, (xy_d[..., 1] - dy) * icdist), dim=-1)
             # not a hot path (blob centroids, rays): a host check to stop once converged
-            if it % 4 == 3 and float((xy - previous).abs().max()) < 1e-13:
+            if it % 2 == 1 and float((xy - previous).abs().max()) < 1e-13:
+                converged = True
                 break
+        if converged and xy.dtype == torch.float64:
+            return xy
         eps = 1e-7 if xy.dtype == torch.float64 else 1e-3
         for _ in range(2):  # Newton refinement with a numeric 2x2 Jacobian
             f0 = distort_normalized(xy, self.dist) - xy_d

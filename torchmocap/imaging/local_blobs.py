@@ -74,6 +74,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     present = torch.zeros(3, dtype=torch.bool)
     centroids = torch.zeros(3, 2, 2)
     areas = torch.zeros(3, 2)
+    rows, found_px, found_areas = [], [], []
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
         if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
             continue
@@ -85,12 +86,16 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                  for c in range(2)]
         if any(f is None for f in found):
             continue
-        (cl, al), (cr, ar) = found
-        ul, ur = torch.tensor(cl, dtype=torch.float64), torch.tensor(cr, dtype=torch.float64)
-        if float(rig64.epipolar_distance(ul, ur)) > max_epipolar_px:
-            continue
-        positions[k] = rig64.triangulate(ul, ur).float()
-        present[k] = True
-        centroids[k] = torch.stack((ul, ur)).float()
-        areas[k] = torch.tensor([al, ar])
+        rows.append(k)
+        found_px.append([found[0][0], found[1][0]])
+        found_areas.append([found[0][1], found[1][1]])
+    if rows:  # the epipolar check and triangulation of all found pairs in one call each
+        pairs = torch.tensor(np.asarray(found_px), dtype=torch.float64)  # [R, 2 cameras, 2]
+        ok = rig64.epipolar_distance(pairs[:, 0], pairs[:, 1]) <= max_epipolar_px
+        X = rig64.triangulate(pairs[:, 0], pairs[:, 1]).float()
+        idx = torch.tensor(rows)[ok]
+        positions[idx] = X[ok]
+        present[idx] = True
+        centroids[idx] = pairs[ok].float()
+        areas[idx] = torch.tensor(found_areas, dtype=torch.float32)[ok]
     return BlobObservation(positions, present, centroids, areas)
