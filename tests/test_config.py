@@ -10,6 +10,18 @@ def test_paper_preset_equals_defaults():
     assert load_config(REPO / "configs" / "paper.yaml") == TrackConfig()
 
 
+@pytest.mark.parametrize("name, changes", [
+    ("partitioned.yaml", {("tracker", "partitioned"): True}),
+    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv"}),
+])
+def test_other_presets_differ_from_the_paper_only_where_they_say(name, changes):
+    preset = load_config(REPO / "configs" / name)
+    expected = TrackConfig()
+    for (section, key), value in changes.items():
+        expected = dataclasses.replace(expected, **{section: dataclasses.replace(getattr(expected, section), **{key: value})})
+    assert preset == expected
+
+
 def test_round_trip(tmp_path):
     cfg = replace_path(TrackConfig(), "body.edge_spacing_px", 2.0)
     save_config(cfg, tmp_path / "c.yaml")
