@@ -49,6 +49,7 @@ def test_automatic_colours_match_the_true_colours(scene, tmp_path, capsys):
     assert "shirt_hsi" in text and "(auto;" in text
     cfg = load_config(out)  # the full TrackConfig, rest from --config
     assert cfg.filter.particles == 123
+    assert cfg.tracker.learn_colors is False  # the tracker uses these intervals, not its own
     rgb = open_sequence(scene)[1].left
     shirt, skin = _masks(rgb, cfg.imaging.shirt_hsi, cfg.imaging.skin_hsi)
     true_shirt, true_skin = _truth_masks(scene, rgb)

@@ -488,7 +488,9 @@ def main(argv=None) -> int:
             imaging = replace(cfg.imaging, shirt_hsi=learned.shirt_hsi, skin_hsi=learned.skin_hsi)
         except ValueError as exc:
             raise ColorError(f"the learned intervals are not valid: {exc}") from None
-        cfg = replace_path(cfg, "imaging", imaging)
+        # the written intervals are the subject's and the camera's: the tracker must use them
+        # rather than re-learn its own from its first frame
+        cfg = replace_path(replace_path(cfg, "imaging", imaging), "tracker.learn_colors", False)
         maps = ImageLine(imaging, backend="opencv")([rgb, rgb])
         shirt = maps.shirt[0, 0].numpy() > 0.5
         skin = maps.skin[0, 0].numpy() > 0.5
@@ -498,7 +500,7 @@ def main(argv=None) -> int:
               f"sample px; mask covers {100 * skin.mean():.1f} % of the image)")
         if args.out:
             save_config(cfg, args.out)
-            print(f"wrote {args.out} (the full configuration; use it with --config)")
+            print(f"wrote {args.out} (the full configuration with tracker.learn_colors false; use it with --config)")
         else:
             print("(no --out: nothing written; put these two lines under 'imaging:' in a config file)")
         if args.masks:
