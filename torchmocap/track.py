@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import tempfile
@@ -41,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None)
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--likelihood", default=None, help="override cues.likelihood, e.g. eq6+eq9, eq2+eq3")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch CPU threads (default: all cores; with --live one core fewer, for the capture thread)")
     ap.add_argument("--overlay", action="store_true", help="write overlay.mp4 (always on for the demo)")
     ap.add_argument("--max-frames", type=int, default=None, help="track only the first frames")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -150,6 +152,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
+    elif getattr(args, "live", None) is not None:
+        # the capture thread grabs all the time; with every core also running an OpenMP thread
+        # they thrash (measured, 2 cores, one of them busy: 0.7 Hz with 2 threads, 6.3 Hz with 1)
+        torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
     try:
         cfg = resolve_config(args)
         out = Path(args.out or "torchmocap-out")
