@@ -77,3 +77,4 @@ tracker:
   learn_colors: true
   skin_background: true
   partitioned: false
+  chunk_particles: 500

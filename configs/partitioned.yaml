@@ -75,3 +75,4 @@ tracker:
   learn_colors: true
   skin_background: true
   partitioned: true
+  chunk_particles: 500

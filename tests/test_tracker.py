@@ -35,6 +35,25 @@ def test_tracker_initialises_itself_and_converges(scene):
     assert np.median(err[10:]) < 0.6 * err[0]
 
 
+def test_chunked_likelihood_equals_the_whole_batch(scene):
+    import torch
+
+    seq = open_sequence(scene)
+    frame = seq[3]
+    base = replace_path(TrackConfig(), "tracker.device", "cpu")
+    values = {}
+    for chunk in (0, 128):
+        tracker = Tracker(replace_path(base, "tracker.chunk_particles", chunk), seq.rig, seq.subject, seq.fps)
+        maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
+        blobs = tracker.blob_detector(maps.skin)
+        gen = torch.Generator().manual_seed(0)
+        q = tracker.model.rest_pose + 0.05 * torch.randn(300, tracker.model.D, generator=gen)
+        q[:, :3] = torch.from_numpy(seq.truth_poses[1][3, :3]).float()  # at the person's root
+        values[chunk] = tracker.make_log_likelihood(maps, blobs)(q)
+    assert values[0].shape == (300,) and float(values[0].std()) > 0.1  # particles differ
+    torch.testing.assert_close(values[128], values[0], rtol=1e-5, atol=1e-4)
+
+
 def test_cli_writes_outputs_frame_by_frame(scene, tmp_path):
     out = tmp_path / "run"
     rc = main([str(scene), "--out", str(out), "--particles", "100", "--max-frames", "6", "--quiet",

@@ -207,9 +207,17 @@ class Tracker:
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
 
-        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
+        chunk = self.config.tracker.chunk_particles
+
+        def one_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
             return self.likelihood(inputs) + self.log_prior(q)
+
+        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
+            if chunk <= 0 or q.shape[0] <= chunk:
+                return one_chunk(q)
+            # a loop over blocks of particles, not particles: each block's buffers stay in cache
+            return torch.cat([one_chunk(part) for part in q.split(chunk)])
 
         return log_likelihood
 

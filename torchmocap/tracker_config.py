@@ -53,6 +53,11 @@ class TrackerConfig:
     (weighed by the torso's edges and the face blob), then each arm (its edges and its hand
     blob). The likelihood is the same product of cues, split by body part; the paper runs plain
     Condensation (False)."""
+    chunk_particles: int = 500
+    """The likelihood is evaluated this many particles at a time (0 = all at once). Results
+    are the same; the time is not: the per-point buffers of 1000 particles x 2 cameras x ~930
+    edge points (15 MB each) spill out of the CPU caches, 500 at a time run 1.3-1.6x faster
+    (measured on this 2-core machine: N = 1000 46-55 -> 35-38 ms, N = 10000 676 -> 408 ms)."""
 
     def __post_init__(self):
         from .config import _choice, _positive
@@ -61,9 +66,10 @@ class TrackerConfig:
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
                     "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad"):
             _positive(f"tracker.{key}", getattr(self, key))
-        for key in ("init_frames", "init_annealing_layers", "lost_frames"):
+        for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles"):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "init_frames" else 1):
+            minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ValueError(f"'tracker.{key}' must be a non-negative integer, got {value!r}")
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")
