@@ -40,6 +40,7 @@ def _cfg(particles, seed=0, init_frames=None):
     cfg = replace_path(TrackConfig(), "filter.particles", particles)
     if init_frames is not None:  # a short search phase: reach tracking within a few frames
         cfg = replace_path(cfg, "tracker.init_frames", init_frames)
+    cfg = replace_path(cfg, "tracker.chunk_particles", 16)  # the Tracker's own chunks must not split rows
     return replace_path(replace_path(cfg, "tracker.device", "cpu"), "tracker.seed", seed)
 
 

@@ -187,7 +187,7 @@ class BatchTracker:
                 rows_blobs = BlobObservation(pos[:, None].expand(G, n, 3, 3).reshape(G * n, 3, 3),
                                              present[:, None].expand(G, n, 3).reshape(G * n, 3),
                                              torch.zeros(0), torch.zeros(0))
-                fns[n] = lead.make_log_likelihood(maps, rows_blobs)
+                fns[n] = lead.make_log_likelihood(maps, rows_blobs, chunked=False)  # chunked per row here
             return fns[n]
 
         step = max(1, self.chunk_particles // G)

@@ -202,12 +202,13 @@ class Tracker:
             model_points_mm=self.model.blob_points_from_links(pose.link_poses),
             blob_positions_mm=positions, blob_present=present)
 
-    def make_log_likelihood(self, maps, blobs: BlobObservation):
-        """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs."""
+    def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
+        """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
+        (``chunked``: ``tracker.chunk_particles`` at a time; False for callers whose particle
+        rows are tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-
-        chunk = self.config.tracker.chunk_particles
+        chunk = self.config.tracker.chunk_particles if chunked else 0
 
         def one_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
