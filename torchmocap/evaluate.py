@@ -445,12 +445,15 @@ def plot_results(results: dict, out: Path) -> list[Path]:
         err = runs.std(axis=0, ddof=1) if len(runs) > 1 else None
         ax.bar(x, mean, color="tab:blue", alpha=0.6, yerr=err, capsize=3, label="all sequences (± std over runs)")
         seqs = agg["sequences"]
+        named = len(seqs) <= 8  # beyond that a legend of names would cover the plot
         for k, (name, e) in enumerate(seqs.items()):
             dx = (k - (len(seqs) - 1) / 2) * min(0.6 / max(len(seqs), 1), 0.12)
-            ax.plot(x + dx, [e["per_joint_mm"][j]["mean"] for j in joints], "o", ms=3.5, label=name)
+            style = dict(label=name) if named else dict(color="0.35", alpha=0.5,
+                                                        label="each sequence" if k == 0 else None)
+            ax.plot(x + dx, [e["per_joint_mm"][j]["mean"] for j in joints], "o", ms=3.5, **style)
         ax.set_xticks(x, [j.replace("_", "\n") for j in joints], fontsize=8)
-        ax.set(ylabel="mean error (mm)", title="error per joint")
-        ax.legend(fontsize=7, ncol=2 if len(seqs) > 4 else 1)
+        ax.set(ylabel="mean error (mm)", title=f"error per joint ({len(seqs)} sequences)")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         path = out / "per_joint.png"
