@@ -74,5 +74,6 @@ tracker:
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true
+  blobs_attached_to_shirt: true
   partitioned: true
   chunk_particles: 500

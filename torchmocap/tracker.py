@@ -28,8 +28,8 @@ from .config import ConfigError, TrackConfig
 from .cues import CueInputs, Likelihood, region_samples, sample_map
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
-from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, find_shirt,
-                      local_blobs)
+from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, attached_to_shirt,
+                      find_shirt, local_blobs)
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
@@ -404,6 +404,10 @@ class Tracker:
         timings["imaging"] = (t1 - t0) * 1e3
         shirt = find_shirt(maps.shirt, self.rig) if self.q is None else None
         blobs = self.find_blobs(maps, shirt)
+        if self.config.tracker.blobs_attached_to_shirt:
+            s = self.model.subject
+            blobs = attached_to_shirt(blobs, maps.shirt, (0.8 * s.head_radius, s.hand_radius, s.hand_radius),
+                                      float(self.rig.left.K[0, 0]))
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 

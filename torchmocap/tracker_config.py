@@ -48,6 +48,11 @@ class TrackerConfig:
     skin_background: bool = True
     """Learn skin-coloured background (wood, beige, posters) over time and remove it from the
     skin mask before the blob search (``imaging.SkinBackground``); the paper has no such step."""
+    blobs_attached_to_shirt: bool = True
+    """Drop a face or hand blob whose centroid is not within ~2.5 of its radii of a shirt pixel
+    in both images (``imaging.attached_to_shirt``): hands end sleeves and the face sits on the
+    collar, skin-coloured balls and posters away from the person do not; the paper has no such
+    step."""
     partitioned: bool = False
     """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
     (weighed by the torso's edges and the face blob), then each arm (its edges and its hand

@@ -12,10 +12,10 @@ from .config import BlobConfig, ImagingConfig
 from .hsi import in_interval, rgb_to_hsi
 from .line import ImageLine, ImageMaps
 from .local_blobs import local_blobs
-from .shirt import ShirtAnchor, find_shirt
+from .shirt import ShirtAnchor, attached_to_shirt, find_shirt
 from .skin_background import SkinBackground
 
-__all__ = ["ShirtAnchor", "SkinBackground", "find_shirt", "local_blobs", 
+__all__ = ["ShirtAnchor", "SkinBackground", "attached_to_shirt", "find_shirt", "local_blobs",
     "BLOB_NAMES", "BlobConfig", "BlobDetector", "BlobObservation", "Blobs", "ImageLine", "ImageMaps",
     "ImagingConfig", "detect_blobs", "find_blobs", "in_interval", "label_blobs", "match_blobs", "rgb_to_hsi",
 ]

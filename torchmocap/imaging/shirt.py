@@ -1,4 +1,5 @@
-"""Where the shirt is: a rough 3D torso position from the stereo shirt masks (for initialising).
+"""Where the shirt is: a rough 3D torso position from the stereo shirt masks (for initialising),
+and which skin blobs are attached to it.
 
 Skin-coloured clutter (wood, beige walls, posters) can swallow the face blob, but the shirt is
 the one large region of its colour: its largest connected component in each image gives the
@@ -14,7 +15,9 @@ import cv2
 import numpy as np
 import torch
 
-__all__ = ["ShirtAnchor", "find_shirt"]
+from .blobs import BlobObservation
+
+__all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt"]
 
 
 @dataclass(frozen=True)
@@ -60,3 +63,40 @@ def find_shirt(shirt: torch.Tensor, rig, min_area_px: int = 200) -> ShirtAnchor 
     if not np.isfinite(depth) or depth <= 0:
         return None
     return ShirtAnchor(X[0].float(), X[1].float(), depth)
+
+
+def attached_to_shirt(blobs, shirt: torch.Tensor, radii_mm, focal_px: float, factor: float = 2.5,
+                      margin_px: float = 2.0):
+    """Keep only the blobs that touch the shirt in both images.
+
+    A hand ends a sleeve and the face sits on the collar (its blob includes the neck), so a
+    real blob's centroid is within about two of its radii of a shirt pixel; a skin-coloured
+    ball, poster or wooden panel away from the person is not, even where it is hand-sized and
+    round.
+
+    Args:
+        blobs: ``BlobObservation`` (rows face, left hand, right hand).
+        shirt: ``[C, 1, H, W]`` shirt masks in {0, 1}.
+        radii_mm: three radii (mm) of the skin regions (head, hand, hand).
+        focal_px: focal length (px) that projects the radii at the blobs' depths.
+        factor, margin_px: a blob is attached when the distance (px) from its centroid to the
+            nearest shirt pixel is at most ``factor`` projected radii plus ``margin_px``.
+    Returns:
+        the observation with the detached blobs marked missing (the paper's c = 0).
+    """
+    if not bool(blobs.present.any()):
+        return blobs
+    not_shirt = (shirt[:, 0].detach().cpu().numpy() <= 0.5).astype(np.uint8)
+    C, H, W = not_shirt.shape
+    # distance (px) of every pixel to the nearest shirt pixel, per image (host-side, per frame)
+    dist = np.stack([cv2.distanceTransform(not_shirt[c], cv2.DIST_L2, 3) for c in range(C)])
+    uv = blobs.centroids_px.round().long()  # [3, C, 2]
+    u, v = uv[..., 0].clamp(0, W - 1).numpy(), uv[..., 1].clamp(0, H - 1).numpy()
+    gap = torch.from_numpy(dist[np.arange(C)[None, :], v, u])  # [3, C]
+    depth = blobs.positions_mm[:, 2].clamp(min=100.0)
+    limit = factor * torch.as_tensor(radii_mm, dtype=torch.float32) * focal_px / depth + margin_px  # [3]
+    keep = blobs.present & (gap <= limit[:, None]).all(-1)
+    if bool((keep == blobs.present).all()):
+        return blobs
+    return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
+                           blobs.areas_px * keep[:, None])
