@@ -110,6 +110,9 @@ class Tracker:
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
         self.partitions = self._make_partitions() if t.partitioned else None
         self.skin_background = SkinBackground() if t.skin_background else None
+        subject = self.model.subject
+        # radii (mm) of the skin regions the blobs are: face (smaller than the head: hair), hands
+        self.blob_radii_mm = (0.8 * subject.head_radius, subject.hand_radius, subject.hand_radius)
         self.colors_learned, self.color_note = False, "configured colour intervals"
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
@@ -313,7 +316,7 @@ class Tracker:
         that, and for the hands at start-up, the paper's global search and labelling is used.
         """
         s = self.model.subject
-        radii = (0.8 * s.head_radius, s.hand_radius, s.hand_radius)
+        radii = self.blob_radii_mm
         skin = maps.skin.cpu()
         predicted = self._predicted_blob_points()
         if self.skin_background is not None:
@@ -333,9 +336,7 @@ class Tracker:
             # nor is a "hand" where the face should be
             near_face = torch.linalg.norm(fallback.positions_mm - predicted[0], dim=-1) < 200.0
             taken |= near_face & torch.tensor([False, True, True])
-            keep = fallback.present & ~taken
-            fallback = BlobObservation(fallback.positions_mm * keep[:, None], keep,
-                                       fallback.centroids_px * keep[:, None, None], fallback.areas_px * keep[:, None])
+            fallback = fallback.only(fallback.present & ~taken)
             return _merge_blobs(local, fallback)
         blobs = self.blob_detector(skin, self.last_blobs, None)
         if shirt is not None:  # the face just above the shirt's top, whatever global labelling said
@@ -351,9 +352,7 @@ class Tracker:
                                                            [-s.shoulder_width / 2, 0.0, 0.0]])
             near = torch.cdist(blobs.positions_mm[1:], shoulders).min(-1).values < reach
             keep = torch.cat((torch.tensor([False]), near))
-            blobs = _merge_blobs(head, BlobObservation(blobs.positions_mm * keep[:, None], blobs.present & keep,
-                                                       blobs.centroids_px * keep[:, None, None],
-                                                       blobs.areas_px * keep[:, None]))
+            blobs = _merge_blobs(head, blobs.only(keep))
         return blobs
 
     def _blob_discs(self, points_mm: torch.Tensor, radii_mm, size) -> torch.Tensor:
@@ -378,9 +377,7 @@ class Tracker:
         anchors = torch.stack((predicted[0], kp[names.index("left_shoulder")], kp[names.index("right_shoulder")]))
         limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
         far = torch.linalg.norm(blobs.positions_mm - anchors, dim=-1) > limits
-        keep = blobs.present & ~far
-        return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
-                               blobs.areas_px * keep[:, None])
+        return blobs.only(blobs.present & ~far)
 
     def step(self, left: np.ndarray | None, right: np.ndarray | None, index: int = 0,
              time_s: float | None = None) -> FrameResult:
@@ -405,9 +402,7 @@ class Tracker:
         shirt = find_shirt(maps.shirt, self.rig) if self.q is None else None
         blobs = self.find_blobs(maps, shirt)
         if self.config.tracker.blobs_attached_to_shirt:
-            s = self.model.subject
-            blobs = attached_to_shirt(blobs, maps.shirt, (0.8 * s.head_radius, s.hand_radius, s.hand_radius),
-                                      float(self.rig.left.K[0, 0]))
+            blobs = attached_to_shirt(blobs, maps.shirt, self.blob_radii_mm, float(self.rig.left.K[0, 0]))
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 

@@ -75,6 +75,6 @@ class TrackerConfig:
             value = getattr(self, key)
             minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-                raise ValueError(f"'tracker.{key}' must be a non-negative integer, got {value!r}")
+                raise ValueError(f"'tracker.{key}' must be an integer >= {minimum}, got {value!r}")
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")

@@ -64,6 +64,12 @@ class BlobObservation:
         return BlobObservation(torch.zeros(3, 3), torch.zeros(3, dtype=torch.bool),
                                torch.zeros(3, 2, 2), torch.zeros(3, 2))
 
+    def only(self, keep: torch.Tensor) -> "BlobObservation":
+        """The observation with only the rows where ``keep [3]`` (bool) is set; the others are
+        marked missing and zeroed."""
+        return BlobObservation(self.positions_mm * keep[:, None], self.present & keep,
+                               self.centroids_px * keep[:, None, None], self.areas_px * keep[:, None])
+
     def to(self, device=None) -> "BlobObservation":
         """The same observation on another device."""
         return BlobObservation(self.positions_mm.to(device), self.present.to(device),

@@ -74,6 +74,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     present = torch.zeros(3, dtype=torch.bool)
     centroids = torch.zeros(3, 2, 2)
     areas = torch.zeros(3, 2)
+    area_factors = np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))
     rows, found_px, found_areas = [], [], []
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
         if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
@@ -81,8 +82,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         r_px = float(radii_mm[k]) * focal / float(z[k].mean())
         half = max(4, int(round(window_factor * r_px)))
         disc = np.pi * r_px ** 2
-        factor = float(np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))[k])
-        found = [_component_near(masks[c], uv[k, c].numpy(), half, factor * disc, min_area_factor * disc)
+        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc)
                  for c in range(2)]
         if any(f is None for f in found):
             continue

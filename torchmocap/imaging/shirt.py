@@ -15,8 +15,6 @@ import cv2
 import numpy as np
 import torch
 
-from .blobs import BlobObservation
-
 __all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt"]
 
 
@@ -98,5 +96,4 @@ def attached_to_shirt(blobs, shirt: torch.Tensor, radii_mm, focal_px: float, fac
     keep = blobs.present & (gap <= limit[:, None]).all(-1)
     if bool((keep == blobs.present).all()):
         return blobs
-    return BlobObservation(blobs.positions_mm * keep[:, None], keep, blobs.centroids_px * keep[:, None, None],
-                           blobs.areas_px * keep[:, None])
+    return blobs.only(keep)
