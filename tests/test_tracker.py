@@ -54,6 +54,28 @@ def test_chunked_likelihood_equals_the_whole_batch(scene):
     torch.testing.assert_close(values[128], values[0], rtol=1e-5, atol=1e-4)
 
 
+@pytest.mark.parametrize("likelihood", ["eq6+eq9", "eq2", "eq9"])
+def test_fast_path_likelihood_equals_the_reference_path(scene, likelihood):
+    import torch
+
+    seq = open_sequence(scene)
+    frame = seq[3]
+    cfg = replace_path(replace_path(TrackConfig(), "tracker.device", "cpu"), "cues.likelihood", likelihood)
+    tracker = Tracker(replace_path(cfg, "tracker.chunk_particles", 128), seq.rig, seq.subject, seq.fps)
+    assert tracker.use_fast_path
+    maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
+    blobs = tracker.blob_detector(maps.skin)
+    gen = torch.Generator().manual_seed(1)
+    q = tracker.model.rest_pose + 0.1 * torch.randn(300, tracker.model.D, generator=gen)
+    q[:, :3] = torch.from_numpy(seq.truth_poses[1][3, :3]).float() + 100 * torch.randn(300, 3, generator=gen)
+    q[:5, 0] += 1500.0  # partly outside the image
+    fast = tracker.make_log_likelihood(maps, blobs)(q)
+    tracker.use_fast_path = False
+    reference = tracker.make_log_likelihood(maps, blobs)(q)
+    assert float(reference.std()) > 0.1
+    torch.testing.assert_close(fast, reference, rtol=1e-5, atol=2e-4)
+
+
 def test_cli_writes_outputs_frame_by_frame(scene, tmp_path):
     out = tmp_path / "run"
     rc = main([str(scene), "--out", str(out), "--particles", "100", "--max-frames", "6", "--quiet",

@@ -23,9 +23,12 @@ import numpy as np
 import torch
 
 from .body import BodyModel, SubjectMeasurements
+from .body.edge_grid import EdgeGrid
 from .camera import StereoRig
 from .config import ConfigError, TrackConfig
 from .cues import CueInputs, Likelihood, region_samples, sample_map
+from .cues.distance import log_p_distance_missing
+from .cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_grid
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
 from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, attached_to_shirt,
@@ -34,6 +37,8 @@ from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, Ski
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
 STAGES = ("imaging", "blobs", "filter", "estimate")
+FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
+"""Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
 
 
 def resolve_device(name: str) -> torch.device:
@@ -101,6 +106,10 @@ class Tracker:
         self.likelihood = Likelihood(config.cues)
         self.needs_normals = "eq1" in self.likelihood.terms
         self.needs_region = "eq3" in self.likelihood.terms
+        # The fast path: FK particle last -> edge points as grid_sample's grid -> Eq. 2/6 + Eq. 9
+        # (the same numbers as the reference path through cue_inputs and Likelihood, ~3x faster).
+        self.use_fast_path = config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
+        self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index])
         t = config.tracker
         sigma = self.model.noise_sigma * (t.reference_fps / self.fps) * t.noise_scale
         self.filter = ParticleFilter(config.filter, sigma, self.model.lower, self.model.upper)
@@ -212,6 +221,8 @@ class Tracker:
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         chunk = self.config.tracker.chunk_particles if chunked else 0
+        if self.use_fast_path and maps.gradient.dim() == 4:
+            return self._fast_log_likelihood(maps.gradient, positions, present, chunk)
 
         def one_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
@@ -221,6 +232,35 @@ class Tracker:
             if chunk <= 0 or q.shape[0] <= chunk:
                 return one_chunk(q)
             # a loop over blocks of particles, not particles: each block's buffers stay in cache
+            return torch.cat([one_chunk(part) for part in q.split(chunk)])
+
+        return log_likelihood
+
+    def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
+                             chunk: int):
+        """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``):
+        the particles stay particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses,
+        no ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``."""
+        cfg, terms = self.config.cues, self.likelihood.terms
+        ones = torch.ones_like(gradient)
+        edge_term = log_p_edge_ssd_grid if "eq2" in terms else log_p_edge_sad_grid
+        use_edges = bool(terms & {"eq2", "eq6"})
+
+        def one_chunk(q: torch.Tensor) -> torch.Tensor:
+            frames = self.model.fused_fk.frames_particles_last(q)
+            log_l = self.log_prior(q)
+            if use_edges:
+                g, valid = read_edge_grid(gradient, self.edge_grid(frames), cfg.sample_mode, ones)
+                log_l = log_l + edge_term(g, valid, cfg.sigma_g, cfg.per_camera)
+            if "eq9" in terms:
+                model_points = self.model.blob_points_from_frames(frames)
+                log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,
+                                                       cfg.blob_depth_weight)
+            return log_l
+
+        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
+            if chunk <= 0 or q.shape[0] <= chunk:
+                return one_chunk(q)
             return torch.cat([one_chunk(part) for part in q.split(chunk)])
 
         return log_likelihood

@@ -4,7 +4,9 @@ pytorch-kinematics is the source of truth for the chain (parsing, topology, join
 ``forward_kinematics_tensor`` spends its time in many tiny 4x4 products (DESIGN.md §4, §8). The
 fused FK here walks the same frames level by level (a Python loop over tree depth only), folds
 fixed joints into constant offsets, and rotates with Rodrigues' formula written as
-``R_offset (I + sin q [a]x + (1 - cos q) [a]x^2)`` with the three matrices precomputed.
+``R_offset (I + sin q [a]x + (1 - cos q) [a]x^2)`` with the three matrices precomputed. It
+works particle axis last (``[F, 3, 4, N]``, see ``frames_particles_last``), which the
+likelihood's fast path (``torchmocap.body.edge_grid``) consumes directly.
 ``tests/body/test_kinematics.py`` keeps it equal to pytorch-kinematics, gradients included.
 """
 
@@ -82,38 +84,52 @@ class FusedFK(torch.nn.Module):
         t = torch.stack([f[2][:3, 3] for f in frames])
         slide = torch.stack([f[2][:3, :3] @ f[4] for f in frames])  # prismatic direction
         revolute = torch.tensor([f[5] for f in frames])
-        self.register_buffer("A", A.float())
-        self.register_buffer("B", torch.where(revolute[:, None, None], B, 0).float())
-        self.register_buffer("C", torch.where(revolute[:, None, None], C, 0).float())
-        self.register_buffer("t", t.float())
-        self.register_buffer("slide", torch.where(revolute[:, None], 0, slide).float())
-        self.register_buffer("dof_col", torch.tensor([max(f[3], 0) for f in frames]))
+        B = torch.where(revolute[:, None, None], B, 0)
+        C = torch.where(revolute[:, None, None], C, 0)
+        slide = torch.where(revolute[:, None], 0, slide)
+        # The local 3 x 4 transform of every moving frame (all but the root) is
+        # local_const + sin q local_sin + (1 - cos q) local_cos + q local_slide, stored particle
+        # axis last ([F - 1, 3, 4, 1]) to broadcast over the particles of the [..., N] layout.
+        zero = torch.zeros(len(frames), 3, 1, dtype=torch.float64)
+        as_local = lambda m: m[1:, :, :, None].float().contiguous()  # noqa: E731
+        self.register_buffer("local_const", as_local(torch.cat((A, t[..., None]), -1)))
+        self.register_buffer("local_sin", as_local(torch.cat((B, zero), -1)))
+        self.register_buffer("local_cos", as_local(torch.cat((C, zero), -1)))
+        self.register_buffer("local_slide", as_local(torch.cat((torch.zeros_like(A), slide[..., None]), -1)))
+        self.register_buffer("dof_col", torch.tensor([max(f[3], 0) for f in frames[1:]]))
         self.register_buffer("parent", torch.tensor([max(f[1], 0) for f in frames]))
         self.register_buffer("out_index", torch.tensor([names.index(n) for n in link_names]))
         self.frame_names = names
         self.link_names = list(link_names)
 
+    def frames_particles_last(self, q: torch.Tensor) -> torch.Tensor:
+        """``q [N, D]`` -> world transforms of every frame, ``[F, 3, 4, N]`` (T_world_frame's top
+        three rows, particle axis last; frame 0 is the root, ``out_index`` picks the links).
+
+        The particle axis is last so that each 3 x 4 composition is a few elementwise products
+        over contiguous rows of N values: ~4x faster on the CPU than batched 3 x 3 matmuls over
+        ``[N, J, 3, 3]`` (1.1 vs 4.2 ms at N = 1000, one thread).
+        """
+        qf = q.to(self.local_const.dtype)
+        N = qf.shape[0]
+        qj = qf.T[self.dof_col]  # [F - 1, N]
+        s, c1 = torch.sin(qj)[:, None, None], (1 - torch.cos(qj))[:, None, None]
+        local = self.local_const + s * self.local_sin + c1 * self.local_cos + qj[:, None, None] * self.local_slide
+        T = qf.new_empty(len(self.frame_names), 3, 4, N)
+        T[0] = torch.eye(3, 4, dtype=qf.dtype, device=qf.device)[..., None]
+        for lo, hi in self._level_bounds:
+            par = T[self.parent[lo:hi]]  # [J, 3, 4, N]
+            # R_par @ local (3 x 3 by 3 x 4) summed over the inner index; then + t_par
+            out = (par[:, :, :3, None] * local[lo - 1:hi - 1, None]).sum(2)
+            out[:, :, 3] = out[:, :, 3] + par[:, :, 3]
+            T[lo:hi] = out
+        return T
+
     def forward(self, q: torch.Tensor) -> torch.Tensor:
         """``q [N, D]`` -> world poses of the selected links ``[N, L, 4, 4]``."""
-        N = q.shape[0]
-        qf = q.to(self.A.dtype)
-        R_levels = [torch.eye(3, dtype=qf.dtype, device=qf.device).expand(N, 1, 3, 3)]
-        t_levels = [torch.zeros(N, 1, 3, dtype=qf.dtype, device=qf.device)]
-        for lo, hi in self._level_bounds:
-            R_all = torch.cat(R_levels, dim=1)
-            t_all = torch.cat(t_levels, dim=1)
-            par = self.parent[lo:hi]
-            qj = qf[:, self.dof_col[lo:hi]]  # [N, J]
-            s, c1 = torch.sin(qj)[..., None, None], (1 - torch.cos(qj))[..., None, None]
-            R_local = self.A[lo:hi] + s * self.B[lo:hi] + c1 * self.C[lo:hi]  # [N, J, 3, 3]
-            t_local = self.t[lo:hi] + qj[..., None] * self.slide[lo:hi]  # [N, J, 3]
-            R_par, t_par = R_all[:, par], t_all[:, par]
-            R_levels.append(R_par @ R_local)
-            t_levels.append((R_par @ t_local[..., None])[..., 0] + t_par)
-        R = torch.cat(R_levels, dim=1)[:, self.out_index]
-        t = torch.cat(t_levels, dim=1)[:, self.out_index]
-        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=R.dtype, device=R.device).expand(N, len(self.link_names), 1, 4)
-        return torch.cat((torch.cat((R, t[..., None]), dim=-1), bottom), dim=-2)
+        T = self.frames_particles_last(q)[self.out_index].permute(3, 0, 1, 2)  # [N, L, 3, 4]
+        bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=T.dtype, device=T.device).expand(*T.shape[:2], 1, 4)
+        return torch.cat((T, bottom), dim=-2)
 
 
 def reference_fk(chain: pk.Chain, q: torch.Tensor, dof_names: list[str], link_names: list[str]) -> torch.Tensor:

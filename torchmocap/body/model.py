@@ -111,6 +111,14 @@ class BodyModel(torch.nn.Module):
         t = link_poses[:, self.blob_link, :3, 3]
         return (R * self.blob_offset[None, :, None, :]).sum(-1) + t
 
+    def blob_points_from_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """FK frames particle last ``[F, 3, 4, N]`` (``FusedFK.frames_particles_last``) ->
+        ``[N, 3, 3]``, as ``blob_points_from_links``."""
+        T = frames[self.fused_fk.out_index[self.blob_link]]  # [3, 3, 4, N]
+        R, t = T[:, :, :3], T[:, :, 3]
+        o = self.blob_offset[:, None, :, None]  # [3, 1, 3, 1]
+        return (R[:, :, 0] * o[:, :, 0] + R[:, :, 1] * o[:, :, 1] + R[:, :, 2] * o[:, :, 2] + t).permute(2, 0, 1)
+
     def forward(self, q: torch.Tensor) -> BodyPose:
         """``q [N, D]`` (rad, root translation mm) -> ``BodyPose``. Does not clamp."""
         poses = self.link_poses(q)

@@ -1,0 +1,66 @@
+"""EdgeGrid (the fast path's edge points) against SilhouetteEdges, the reference sampler."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from torchmocap.body import BodyModel
+from torchmocap.body.edge_grid import EdgeGrid
+from torchmocap.camera import StereoRig
+from torchmocap.cues.edge import pixels_to_grid
+
+
+def distorted_rig(width=320, height=240):
+    K = [[390.0, 0, 160], [0, 390, 120], [0, 0, 1]]
+    return StereoRig.create(K, [-0.3, 0.1, 0.001, 0.001, 0.0], K, [-0.25, 0.05, 0, 0, 0],
+                            cv2.Rodrigues(np.array([0.0, 0.02, 0.0]))[0], [-110.0, 0, 0], width, height)
+
+
+def random_poses(model, n, seed):
+    g = torch.Generator().manual_seed(seed)
+    q = model.rest_pose + 0.4 * torch.randn(n, model.D, generator=g)
+    q[:, :3] = torch.tensor([0.0, 0.0, 2500.0]) + torch.randn(n, 3, generator=g) * torch.tensor([600.0, 300.0, 600.0])
+    q[0, :3] = torch.tensor([1400.0, 0.0, 2000.0])  # partly out of the image
+    q[1, :3] = torch.tensor([0.0, 0.0, 300.0])  # parts behind the cameras
+    return model.clamp(q)
+
+
+@pytest.mark.parametrize("rig", [StereoRig.paper_default(), distorted_rig(), distorted_rig(400, 300)],
+                         ids=["pinhole", "distorted", "distorted-400x300"])
+def test_grid_points_equal_the_sampler_points(rig):
+    model = BodyModel()
+    sampler = model.edge_sampler(rig, spacing_px=2.0)
+    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    q = random_poses(model, 64, seed=0)
+    ref = sampler(model.link_poses(q))
+    grid = grid_edges(model.fused_fk.frames_particles_last(q))  # [C, P, N, 2]
+    assert grid.shape == (2, sampler.num_points, 64, 2) and grid.is_contiguous()
+    expected = pixels_to_grid(ref.uv, rig.height, rig.width).permute(1, 2, 0, 3)  # [C, P, N, 2]
+    valid = ref.valid.permute(1, 2, 0)  # [C, P, N]
+    scale = torch.tensor([rig.width / 2.0, rig.height / 2.0])
+    # valid points: the same pixels (float32 rounding of ~1e-4 px)
+    err_px = ((grid - expected).abs() * scale).amax(-1)[valid]
+    assert valid.sum() > 1000 and float(err_px.max()) < 1e-3
+    # the nearest read of a ones map (the fast path's validity) is the sampler's mask
+    ones = torch.ones(2, 1, rig.height, rig.width)
+    inside = F.grid_sample(ones, grid, mode="nearest", padding_mode="zeros", align_corners=False)[:, 0] > 0.5
+    assert not valid.all() and torch.equal(inside, valid)
+
+
+def test_grid_points_carry_gradients_to_q():
+    model = BodyModel()
+    rig = distorted_rig()
+    sampler = model.edge_sampler(rig)
+    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    q = model.rest_pose[None].repeat(3, 1)
+    q[:, 2] = 2500.0
+    q = q.requires_grad_(True)
+    grid = grid_edges(model.fused_fk.frames_particles_last(q))
+    w = torch.randn_like(grid)
+    (grid * w).sum().backward()
+    q_ref = q.detach().clone().requires_grad_(True)
+    uv = sampler(model.link_poses(q_ref)).uv
+    (pixels_to_grid(uv, rig.height, rig.width).permute(1, 2, 0, 3) * w).sum().backward()
+    torch.testing.assert_close(q.grad, q_ref.grad, rtol=1e-3, atol=1e-3)
