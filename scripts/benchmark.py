@@ -14,7 +14,13 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   both cameras (and the FK alone, the link poses);
 - N likelihood evaluations on those edges: map sampling and cue maths (the configured cues,
   Eq. 10 by default) plus the upright prior;
-- one filter step: resample, propagate, FK, projection, likelihood, estimate;
+- one filter step: resample, propagate, FK, projection, likelihood, estimate; and the same step
+  through the reference path (``cue_inputs`` + ``Likelihood``: ``[N, L, 4, 4]`` poses,
+  ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
+
+With the tracker's fast path (the paper preset: Eq. 6 + Eq. 9, fused FK) the FK, FK + proj
+and likelihood stages are its own: FK particle last, edge points as ``grid_sample``'s grid
+(``body.EdgeGrid``), map and validity reads (``cues.edge_grid``).
 - total = image line (configured backend) + one filter step, and fps = 1000 / total; the
   paper's 66 ms = 14 + 23 + 29 ms (image line, FK + projection, likelihood) at N = 1000.
 
@@ -48,6 +54,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.config import load_config, replace_path  # noqa: E402
 from torchmocap.cues import sample_map  # noqa: E402
+from torchmocap.cues.distance import log_p_distance_missing  # noqa: E402
+from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_grid  # noqa: E402
 from torchmocap.imaging import ImageLine  # noqa: E402
 from torchmocap.io import open_sequence  # noqa: E402
 from torchmocap.tracker import Tracker  # noqa: E402
@@ -138,20 +146,58 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         model = tracker.model
         positions, present = blobs.positions_mm.to(dev), blobs.present.to(dev)
 
-        def fk_proj():  # FK, face and hand points, silhouette edge points (the tracker's own)
-            return tracker.cue_inputs(q, tracker.sampler, maps, positions, present)
+        fk = model.fused_fk
+        cfg_c = tracker.config.cues
+        ones = torch.ones_like(maps.gradient)
+        if tracker.use_fast_path:  # the tracker's own stages (Tracker._fast_log_likelihood)
+            def fk_only():
+                return fk.frames_particles_last(q)
 
-        inputs = fk_proj()
-        edges_uv = inputs.edge_uv
-        out["fk_only"] = timed(lambda: model.link_poses(q), reps, args.warmup, cuda)
+            def fk_proj():  # FK, face and hand points, edge points as grid_sample's grid
+                frames = fk.frames_particles_last(q)
+                return tracker.edge_grid(frames, with_inside=True), model.blob_points_from_frames(frames)
+
+            (grid, inside), points = fk_proj()
+
+            def likelihood():  # map reads, Eq. 6 (or 2), Eq. 9, upright prior
+                g, valid = read_edge_grid(maps.gradient, grid, cfg_c.sample_mode, ones, inside)
+                edge = (log_p_edge_ssd_grid if "eq2" in tracker.likelihood.terms else log_p_edge_sad_grid)(
+                    g, valid, cfg_c.sigma_g, cfg_c.per_camera)
+                return edge + log_p_distance_missing(points, positions, present, cfg_c.sigma_d_mm,
+                                                     cfg_c.blob_depth_weight) + tracker.log_prior(q)
+
+            def map_reads():
+                return read_edge_grid(maps.gradient, grid, cfg_c.sample_mode, ones, inside)
+        else:
+            def fk_only():
+                return model.link_poses(q)
+
+            def fk_proj():  # FK, face and hand points, silhouette edge points (reference path)
+                return tracker.cue_inputs(q, tracker.sampler, maps, positions, present)
+
+            inputs = fk_proj()
+
+            def likelihood():
+                return tracker.likelihood(inputs) + tracker.log_prior(q)
+
+            def map_reads():
+                return sample_map(maps.gradient, inputs.edge_uv)
+
+        out["fk_only"] = timed(fk_only, reps, args.warmup, cuda)
         out["fk_proj"] = timed(fk_proj, reps, args.warmup, cuda)
-        out["likelihood"] = timed(lambda: tracker.likelihood(inputs) + tracker.log_prior(q), reps, args.warmup, cuda)
-        out["map_reads"] = timed(lambda: sample_map(maps.gradient, edges_uv), reps, args.warmup, cuda)
+        out["likelihood"] = timed(likelihood, reps, args.warmup, cuda)
+        out["map_reads"] = timed(map_reads, reps, args.warmup, cuda)
         fn = tracker.make_log_likelihood(maps, blobs)
         log_w = fn(q)
         step_gen = torch.Generator(device=dev).manual_seed(0)
         out["filter_step"] = timed(lambda: tracker.filter.step(q, log_w, fn, step_gen), reps, args.warmup, cuda)
-    C, P = edges_uv.shape[1], edges_uv.shape[2]
+        fast = tracker.use_fast_path
+        tracker.use_fast_path = False  # the reference path (cue_inputs + Likelihood), same frame
+        fn_ref = tracker.make_log_likelihood(maps, blobs)
+        tracker.use_fast_path = fast
+        out["filter_step_reference"] = timed(lambda: tracker.filter.step(q, log_w, fn_ref, step_gen), reps,
+                                             args.warmup, cuda)
+    C, P = len(seq.rig.cameras), tracker.sampler.num_points
     total = out[f"line_{imaging.backend}"]["median_ms"] + out["filter_step"]["median_ms"]
     out.update({
         "cameras": C, "points_per_camera": P, "total_ms": total, "fps": 1e3 / total,
@@ -168,16 +214,17 @@ def format_table(rows: list[dict]) -> str:
         return f"{r[key]['median_ms']:.1f} ({r[key]['iqr_ms']:.1f})"
 
     head = ["device", "thr", "N", "line kornia", "line opencv", "blobs", "FK", "FK + proj", "likelihood",
-            "filter step", "total", "fps", "us/eval", "ns/pt", "ns/pt reads"]
+            "filter step", "filter step (ref. path)", "total", "fps", "us/eval", "ns/pt", "ns/pt reads"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * 3 + "---:|" * (len(head) - 3)]
-    lines.append("| paper, 3 GHz | 1 | 1000 | 14 | | | | 23 | 29 | | 66 | 15 | 52 | |")
-    lines.append(f"| PARSEC bodytrack | 2 (1) | | | | | | | | | | | {PARSEC['us_per_eval_2thr']} | "
+    lines.append("| paper, 3 GHz | 1 | 1000 | 14 | | | | 23 | 29 | | | 66 | 15 | 52 | |")
+    lines.append(f"| PARSEC bodytrack | 2 (1) | | | | | | | | | | | | {PARSEC['us_per_eval_2thr']} | "
                  f"~{PARSEC['ns_per_point_2thr']:.0f} ({PARSEC['ns_per_point_1thr']}) | |")
     for r in rows:
         lines.append("| " + " | ".join([
             f"{r['device']}, FK {r['fk']}", str(r["threads"]), str(r["particles"]), cell(r, "line_kornia"),
             cell(r, "line_opencv"),
             cell(r, "blobs"), cell(r, "fk_only"), cell(r, "fk_proj"), cell(r, "likelihood"), cell(r, "filter_step"),
+            cell(r, "filter_step_reference"),
             f"{r['total_ms']:.1f}", f"{r['fps']:.1f}", f"{r['us_per_evaluation']:.2f}", f"{r['ns_per_point']:.1f}",
             f"{r['ns_per_point_reads']:.1f}"]) + " |")
     return "\n".join(lines)

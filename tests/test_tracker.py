@@ -74,6 +74,11 @@ def test_fast_path_likelihood_equals_the_reference_path(scene, likelihood):
     reference = tracker.make_log_likelihood(maps, blobs)(q)
     assert float(reference.std()) > 0.1
     torch.testing.assert_close(fast, reference, rtol=1e-5, atol=2e-4)
+    # q that needs gradients (refinement) takes the differentiable reference path
+    tracker.use_fast_path = True
+    q_grad = q[:20].clone().requires_grad_(True)
+    tracker.make_log_likelihood(maps, blobs)(q_grad).sum().backward()
+    assert q_grad.grad is not None and bool(q_grad.grad.abs().sum() > 0)
 
 
 def test_cli_writes_outputs_frame_by_frame(scene, tmp_path):

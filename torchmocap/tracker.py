@@ -221,12 +221,20 @@ class Tracker:
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         chunk = self.config.tracker.chunk_particles if chunked else 0
-        if self.use_fast_path and maps.gradient.dim() == 4:
-            return self._fast_log_likelihood(maps.gradient, positions, present, chunk)
 
-        def one_chunk(q: torch.Tensor) -> torch.Tensor:
+        def reference_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
             return self.likelihood(inputs) + self.log_prior(q)
+
+        fast_chunk = None
+        if self.use_fast_path and maps.gradient.dim() == 4:
+            fast_chunk = self._fast_log_likelihood(maps.gradient, positions, present)
+
+        def one_chunk(q: torch.Tensor) -> torch.Tensor:
+            # the fast path computes no gradients: q that needs them (refinement) takes the reference
+            if fast_chunk is None or (q.requires_grad and torch.is_grad_enabled()):
+                return reference_chunk(q)
+            return fast_chunk(q)
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
             if chunk <= 0 or q.shape[0] <= chunk:
@@ -236,11 +244,11 @@ class Tracker:
 
         return log_likelihood
 
-    def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
-                             chunk: int):
-        """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``):
-        the particles stay particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses,
-        no ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``."""
+    def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
+        """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
+        ``q [n, D] -> [n]`` for one chunk: the particles stay particle-last from the FK to the
+        map reads (no ``[N, L, 4, 4]`` poses, no ``[N, C, P, 2]`` pixels, no boolean masks);
+        ``gradient [C, 1, H, W]``. No gradients (see ``EdgeGrid``)."""
         cfg, terms = self.config.cues, self.likelihood.terms
         ones = torch.ones_like(gradient)
         edge_term = log_p_edge_ssd_grid if "eq2" in terms else log_p_edge_sad_grid
@@ -250,7 +258,8 @@ class Tracker:
             frames = self.model.fused_fk.frames_particles_last(q)
             log_l = self.log_prior(q)
             if use_edges:
-                g, valid = read_edge_grid(gradient, self.edge_grid(frames), cfg.sample_mode, ones)
+                grid, inside = self.edge_grid(frames, with_inside=True)
+                g, valid = read_edge_grid(gradient, grid, cfg.sample_mode, ones, inside)
                 log_l = log_l + edge_term(g, valid, cfg.sigma_g, cfg.per_camera)
             if "eq9" in terms:
                 model_points = self.model.blob_points_from_frames(frames)
@@ -258,12 +267,7 @@ class Tracker:
                                                        cfg.blob_depth_weight)
             return log_l
 
-        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
-            if chunk <= 0 or q.shape[0] <= chunk:
-                return one_chunk(q)
-            return torch.cat([one_chunk(part) for part in q.split(chunk)])
-
-        return log_likelihood
+        return one_chunk
 
     def make_partition_factors(self, maps, blobs: BlobObservation):
         """Per-partition log-factors whose sum is the frame's log-likelihood (up to validity

@@ -49,18 +49,24 @@ def test_grid_points_equal_the_sampler_points(rig):
     assert not valid.all() and torch.equal(inside, valid)
 
 
-def test_grid_points_carry_gradients_to_q():
+def test_grid_points_refuse_gradients_with_a_clear_error():
+    model = BodyModel()
+    sampler = model.edge_sampler(distorted_rig())
+    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    q = model.rest_pose[None].repeat(3, 1).requires_grad_(True)
+    with pytest.raises(ValueError, match="SilhouetteEdges"):
+        grid_edges(model.fused_fk.frames_particles_last(q))
+
+
+def test_inside_flag_means_every_point_is_in_the_image():
     model = BodyModel()
     rig = distorted_rig()
-    sampler = model.edge_sampler(rig)
+    sampler = model.edge_sampler(rig, spacing_px=2.0)
     grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
-    q = model.rest_pose[None].repeat(3, 1)
-    q[:, 2] = 2500.0
-    q = q.requires_grad_(True)
-    grid = grid_edges(model.fused_fk.frames_particles_last(q))
-    w = torch.randn_like(grid)
-    (grid * w).sum().backward()
-    q_ref = q.detach().clone().requires_grad_(True)
-    uv = sampler(model.link_poses(q_ref)).uv
-    (pixels_to_grid(uv, rig.height, rig.width).permute(1, 2, 0, 3) * w).sum().backward()
-    torch.testing.assert_close(q.grad, q_ref.grad, rtol=1e-3, atol=1e-3)
+    q = model.rest_pose[None].repeat(4, 1)
+    q[:, 2] = 3000.0  # whole body in view
+    _, inside = grid_edges(model.fused_fk.frames_particles_last(q), with_inside=True)
+    assert bool(inside) and bool(sampler(model.link_poses(q)).valid.all())
+    q[2, 0] = 1200.0  # one particle partly out of the image
+    grid, inside = grid_edges(model.fused_fk.frames_particles_last(q), with_inside=True)
+    assert not bool(inside) and not bool(sampler(model.link_poses(q)).valid.all())

@@ -37,6 +37,20 @@ def test_grid_cues_equal_the_reference_cues(per_camera, mode, seed):
                                rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("per_camera", [True, False])
+def test_grid_cues_with_every_point_inside(per_camera):
+    maps, uv, _ = points_and_maps(2)
+    uv = uv.clamp(min=0.0) % torch.tensor([15.0, 11.0])  # all inside the 16 x 12 image
+    g_ref = sample_map(maps, uv)
+    grid = pixels_to_grid(uv, 12, 16).permute(1, 2, 0, 3).contiguous()
+    g, v = read_edge_grid(maps, grid, inside=torch.tensor(True))
+    assert v is None
+    torch.testing.assert_close(log_p_edge_sad_grid(g, v, 0.2, per_camera), log_p_edge_sad(g_ref, None, 0.2, per_camera),
+                               rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(log_p_edge_ssd_grid(g, v, 0.2, per_camera), log_p_edge_ssd(g_ref, None, 0.2, per_camera),
+                               rtol=1e-5, atol=1e-5)
+
+
 def test_read_edge_grid_checks_shapes():
     maps = torch.rand(2, 1, 8, 8)
     with pytest.raises(ValueError, match=r"\[C, P, N, 2\]"):

@@ -12,7 +12,8 @@ only to read the spread gradient map. ``EdgeGrid`` computes the same points as
   points), written once by one batched GEMM ``[P, K * lines] @ [C, K * lines, 2 N]``.
 
 Lines with an end behind a camera are moved far outside the image, where they read 0 and are
-not counted (see ``cues.edge_grid``). ``tests/body/test_edge_grid.py`` keeps the points equal to
+not counted (see ``cues.edge_grid``). It computes no gradients (in-place, fused ops); the
+reference path ``SilhouetteEdges`` + ``cues.sample_map`` is the differentiable one. ``tests/body/test_edge_grid.py`` keeps the points equal to
 ``SilhouetteEdges``'.
 """
 
@@ -45,66 +46,93 @@ class EdgeGrid(torch.nn.Module):
         self.register_buffer("primitive_frames", primitive_frames.to(edges.a.device).long())
         # a, b, e1, e2 of every primitive, rotated together: [Pr, 4, 3]
         self.register_buffer("vectors", torch.stack((edges.a, edges.b, edges.e1, edges.e2), 1))
-        self.register_buffer("radii_a", edges.radii_a[:, :, None])  # [Pr, 2, 1]
-        self.register_buffer("radii_b", edges.radii_b[:, :, None])
+        radii = torch.stack((edges.radii_a, edges.radii_b), 1)  # [Pr, end, (r1, r2)]
+        self.register_buffer("r1", radii[None, :, :, 0, None])  # [1, Pr, 2, 1]
+        self.register_buffer("r2", radii[None, :, :, 1, None])
+        self.register_buffer("side_sign", torch.tensor([1.0, -1.0])[:, None, None, None])  # [side, 1, 1, 1]
         self.register_buffer("centers", edges.centers[:, None, :, None])  # [C, 1, 3, 1]
         self.register_buffer("R_cam", edges.R_cam[:, None, :, :, None])  # [C, 1, 3, 3, 1]
         self.register_buffer("t_cam", edges.t_cam[:, None, :, None])  # [C, 1, 3, 1]
-        self.register_buffer("knot_tau", edges.knot_tau[:, None])  # [K, 1]
-        self.register_buffer("dist", edges.dist.T[:, :, None, None, None].contiguous())  # [8, C, 1, 1, 1]
+        self.register_buffer("knot_tau", edges.knot_tau[:, None, None])  # [K, 1, 1]
         # grid = x * (2 fx / W) + (2 cx + 1) / W - 1 (and y with fy, cy, H): pixels -> [-1, 1]
         K, size = edges.K, edges.image_size
         scale = torch.stack((2 * K[:, 0, 0] / size[:, 0], 2 * K[:, 1, 1] / size[:, 1]), -1)  # [C, 2]
         offset = torch.stack(((2 * K[:, 0, 2] + 1) / size[:, 0] - 1, (2 * K[:, 1, 2] + 1) / size[:, 1] - 1), -1)
-        self.register_buffer("grid_scale", scale[:, :, None, None, None])  # [C, 2, 1, 1, 1]
-        self.register_buffer("grid_offset", offset[:, :, None, None, None])
-        self.register_buffer("weights_T", edges.weights.T.contiguous())  # [P, K * lines]
+        as_c = lambda v: v[:, None, None, None].contiguous()  # noqa: E731  [C] -> [C, 1, 1, 1]
+        self.register_buffer("sx", as_c(scale[:, 0]))
+        self.register_buffer("sy", as_c(scale[:, 1]))
+        self.register_buffer("ox", as_c(offset[:, 0]))
+        self.register_buffer("oy", as_c(offset[:, 1]))
+        # distortion coefficients per camera, the tangential ones pre-scaled by the grid scale
+        # (gx = sx (x radial + 2 p1 x y + p2 (r2 + 2 x^2)) + ox); the rational denominator and
+        # k3 only when some camera has them (most calibrations: k1 k2 p1 p2 only)
+        d = edges.dist  # [C, 8]: k1 k2 p1 p2 k3 k4 k5 k6
         self.has_distortion = edges.has_distortion
+        self.has_k3 = bool((d[:, 4] != 0).any())
+        self.has_rational = bool((d[:, 5:] != 0).any())
+        for i, name in enumerate(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")):
+            self.register_buffer(name, as_c(d[:, i]))
+        self.register_buffer("weights_T", edges.weights.T.contiguous())  # [P, K * lines]
         self.min_depth_mm = edges.min_depth_mm
         self.knots = edges.knots
         self.num_points = edges.num_points
-        self.image_size = [(int(w), int(h)) for w, h in edges.image_size.tolist()]
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """``frames [F, 3, 4, N]`` (T_world_frame, particle axis last) -> ``[C, P, N, 2]``."""
+    def _distort_to_grid(self, x: torch.Tensor, y: torch.Tensor, out: torch.Tensor) -> None:
+        """Normalised undistorted ``x, y [C, lines, K, N]`` -> grid coordinates written into
+        ``out [C, lines, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
+        if not self.has_distortion:
+            torch.addcmul(self.ox, x, self.sx, out=out[..., 0])
+            torch.addcmul(self.oy, y, self.sy, out=out[..., 1])
+            return
+        xx, yy, xy = x * x, y * y, x * y
+        r2 = xx + yy
+        poly = self.k3 * r2 + self.k2 if self.has_k3 else self.k2.expand_as(r2)
+        radial = torch.addcmul(self.k1, r2, poly).mul_(r2).add_(1.0)  # 1 + k1 r2 + k2 r2^2 (+ k3 r2^3)
+        if self.has_rational:
+            denom = torch.addcmul(self.k5, r2, self.k6).mul_(r2).add_(self.k4).mul_(r2).add_(1.0)
+            radial = radial.div_(denom)
+        # x radial + 2 p1 x y + p2 (r2 + 2 x^2), then the grid map
+        xd = torch.addcmul(x * radial, xy, 2 * self.p1).addcmul_(r2 + 2 * xx, self.p2)
+        yd = torch.addcmul(y * radial, xy, 2 * self.p2).addcmul_(r2 + 2 * yy, self.p1)
+        torch.addcmul(self.ox, xd, self.sx, out=out[..., 0])
+        torch.addcmul(self.oy, yd, self.sy, out=out[..., 1])
+
+    def forward(self, frames: torch.Tensor, with_inside: bool = False):
+        """``frames [F, 3, 4, N]`` (T_world_frame, particle axis last) -> ``grid [C, P, N, 2]``,
+        and with ``with_inside`` also ``inside``: a 0-d bool tensor, True when every knot of
+        every line lies inside the image in every camera (then so does every point: points are
+        convex combinations of neighbouring knots, and the image is convex)."""
+        if torch.is_grad_enabled() and frames.requires_grad:
+            raise ValueError("EdgeGrid is the tracker's no-gradient fast path (it writes in place); "
+                             "for gradients use SilhouetteEdges (BodyModel.edge_sampler) and cues.sample_map")
         T = frames[self.primitive_frames]  # [Pr, 3, 4, N]
         N = T.shape[-1]
-        rotated = _rotate(T[:, :, :3], self.vectors)  # [Pr, 4, 3, N]
-        t = T[:, None, :, 3]
-        A, B = rotated[:, 0] + t[:, 0], rotated[:, 1] + t[:, 0]  # [Pr, 3, N]
-        e1, e2 = rotated[:, 2], rotated[:, 3]
-        # contour generator directions, as SilhouetteEdges.contour_endpoints
-        w = self.centers - 0.5 * (A + B)  # [C, Pr, 3, N]
-        w1, w2 = (w * e1).sum(2), (w * e2).sum(2)  # [C, Pr, N]
-
-        def offset(radii):  # [Pr, 2, 1] -> [C, Pr, 3, N]; (cos t, sin t) ∝ (w2 / r2, -w1 / r1)
-            r1, r2 = radii[:, 0], radii[:, 1]
-            cos_t, sin_t = w2 / r2, -w1 / r1
-            norm = torch.rsqrt((cos_t * cos_t + sin_t * sin_t).clamp(min=1e-24))
-            return (r1 * cos_t * norm)[:, :, None] * e1 + (r2 * sin_t * norm)[:, :, None] * e2
-
-        oa, ob = offset(self.radii_a), offset(self.radii_b)
+        rotated = _rotate(T[:, :, :3], self.vectors)  # [Pr, 4, 3, N]: R a, R b, e1, e2
+        ends = rotated[:, :2] + T[:, None, :, 3]  # [Pr, end, 3, N]: the axis ends A, B
+        e1, e2 = rotated[:, 2:3], rotated[:, 3:4]  # [Pr, 1, 3, N]
+        # contour generator directions, as SilhouetteEdges.contour_endpoints:
+        # (cos t, sin t) ∝ (w.e2 / r2, -w.e1 / r1), w from the axis midpoint to the camera
+        w = self.centers - 0.5 * (ends[:, 0] + ends[:, 1])  # [C, Pr, 3, N]
+        w1, w2 = (w * e1[:, 0]).sum(2)[:, :, None], (w * e2[:, 0]).sum(2)[:, :, None]  # [C, Pr, 1, N]
+        cos_t, sin_t = w2 / self.r2, w1 / -self.r1  # [C, Pr, end, N]
+        norm = torch.rsqrt(torch.addcmul(sin_t * sin_t, cos_t, cos_t).clamp_(min=1e-24))
+        a1, a2 = (self.r1 * norm).mul_(cos_t), (self.r2 * norm).mul_(sin_t)
+        offset = a1[:, :, :, None] * e1 + a2[:, :, :, None] * e2  # [C, Pr, end, 3, N]
         # line ends [C, Pr, side, end, 3, N]: (A + oa -> B + ob), (A - oa -> B - ob)
-        ends = torch.stack((torch.stack((A + oa, B + ob), 2), torch.stack((A - oa, B - ob), 2)), 2)
-        C, Pr = ends.shape[:2]
-        X = ends.reshape(C, Pr * 4, 1, 3, N)
-        Xc = (self.R_cam * X).sum(3) + self.t_cam  # [C, 4 Pr, 3, N]
-        z = Xc[:, :, 2]
-        xy = Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)[:, :, None]  # [C, 4 Pr, 2, N]
+        X = torch.addcmul(ends[None, :, None], self.side_sign, offset[:, :, None])
+        C, Pr = X.shape[:2]
         lines = 2 * Pr
-        behind = (z <= self.min_depth_mm).view(C, lines, 2, N).any(2)  # [C, lines, N]
-        xy = xy.view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
-        tau = self.knot_tau[:, :, None]  # [K, 1, 1]
-        knots = xy[:, :, :1] * (1 - tau) + xy[:, :, 1:] * tau  # [C, lines, K, 2, N]
-        x, y = knots[:, :, :, 0], knots[:, :, :, 1]  # [C, lines, K, N]
-        if self.has_distortion:
-            k1, k2, p1, p2, k3, k4, k5, k6 = self.dist
-            xx, yy, xy2 = x * x, y * y, 2 * x * y
-            r2 = xx + yy
-            radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-            x, y = x * radial + p1 * xy2 + p2 * (r2 + 2 * xx), y * radial + p1 * (r2 + 2 * yy) + p2 * xy2
-        gx = x * self.grid_scale[:, 0] + self.grid_offset[:, 0]
-        gy = y * self.grid_scale[:, 1] + self.grid_offset[:, 1]
-        gx = torch.where(behind[:, :, None], -1e6, gx)
-        knots_grid = torch.stack((gx, gy), -1).view(C, lines * self.knots, 2 * N)  # [C, K * lines, (N, xy)]
-        return (self.weights_T @ knots_grid).view(C, -1, N, 2)
+        Xc = (self.R_cam * X.view(C, 2 * lines, 1, 3, N)).sum(3) + self.t_cam  # [C, 2 lines, 3, N]
+        z = Xc[:, :, 2:]
+        xy = (Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
+        knots = torch.lerp(xy[:, :, :1], xy[:, :, 1:], self.knot_tau)  # [C, lines, K, 2, N]
+        knots_grid = knots.new_empty(C, lines, self.knots, N, 2)
+        self._distort_to_grid(knots[:, :, :, 0], knots[:, :, :, 1], knots_grid)
+        behind = (z[:, :, 0] <= self.min_depth_mm).view(C, lines, 2, N).any(2)  # [C, lines, N]
+        knots_grid[..., 0].masked_fill_(behind[:, :, None], -1e6)  # far outside: reads 0, invalid
+        knots_grid = knots_grid.view(C, lines * self.knots, 2 * N)  # [C, K * lines, (N, xy)]
+        grid = (self.weights_T @ knots_grid).view(C, -1, N, 2)
+        if not with_inside:
+            return grid
+        # a margin of 1e-5 (~1e-3 px) for the GEMM's rounding
+        return grid, knots_grid.abs().amax() <= 1.0 - 1e-5

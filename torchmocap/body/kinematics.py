@@ -90,14 +90,28 @@ class FusedFK(torch.nn.Module):
         # The local 3 x 4 transform of every moving frame (all but the root) is
         # local_const + sin q local_sin + (1 - cos q) local_cos + q local_slide, stored particle
         # axis last ([F - 1, 3, 4, 1]) to broadcast over the particles of the [..., N] layout.
+        # Homogeneous 4 x 4 with the bottom row (0 0 0 1) in local_const: one product composes
+        # rotation and translation.
         zero = torch.zeros(len(frames), 3, 1, dtype=torch.float64)
-        as_local = lambda m: m[1:, :, :, None].float().contiguous()  # noqa: E731
+        bottom = torch.zeros(len(frames), 1, 4, dtype=torch.float64)
+        as_local = lambda m: torch.cat((m, bottom), 1)[1:, :, :, None].float().contiguous()  # noqa: E731
+        bottom[:, 0, 3] = 1.0
         self.register_buffer("local_const", as_local(torch.cat((A, t[..., None]), -1)))
+        bottom[:, 0, 3] = 0.0
         self.register_buffer("local_sin", as_local(torch.cat((B, zero), -1)))
         self.register_buffer("local_cos", as_local(torch.cat((C, zero), -1)))
         self.register_buffer("local_slide", as_local(torch.cat((torch.zeros_like(A), slide[..., None]), -1)))
         self.register_buffer("dof_col", torch.tensor([max(f[3], 0) for f in frames[1:]]))
         self.register_buffer("parent", torch.tensor([max(f[1], 0) for f in frames]))
+        # per level, the parents as a slice (start, stop) when they are consecutive frames (a
+        # view, no gather), else None (gathered with the parent indices)
+        self._parent_runs = []
+        for lo, hi in self._level_bounds:
+            par = [max(f[1], 0) for f in frames[lo:hi]]
+            consecutive = par == list(range(par[0], par[0] + len(par)))
+            single = len(set(par)) == 1
+            self._parent_runs.append((par[0], par[0] + 1, True) if single else
+                                     (par[0], par[-1] + 1, False) if consecutive else None)
         self.register_buffer("out_index", torch.tensor([names.index(n) for n in link_names]))
         self.frame_names = names
         self.link_names = list(link_names)
@@ -115,14 +129,22 @@ class FusedFK(torch.nn.Module):
         qj = qf.T[self.dof_col]  # [F - 1, N]
         s, c1 = torch.sin(qj)[:, None, None], (1 - torch.cos(qj))[:, None, None]
         local = self.local_const + s * self.local_sin + c1 * self.local_cos + qj[:, None, None] * self.local_slide
-        T = qf.new_empty(len(self.frame_names), 3, 4, N)
+        T = qf.new_empty(len(self.frame_names), 3, 4, N)  # [F, 3, 4, N]
         T[0] = torch.eye(3, 4, dtype=qf.dtype, device=qf.device)[..., None]
-        for lo, hi in self._level_bounds:
-            par = T[self.parent[lo:hi]]  # [J, 3, 4, N]
-            # R_par @ local (3 x 3 by 3 x 4) summed over the inner index; then + t_par
-            out = (par[:, :, :3, None] * local[lo - 1:hi - 1, None]).sum(2)
-            out[:, :, 3] = out[:, :, 3] + par[:, :, 3]
-            T[lo:hi] = out
+        # with autograd, parents are gathered (copies) and levels assigned, as in-place writes
+        # into T would invalidate the views that the products saved for backward
+        track_grad = torch.is_grad_enabled() and qf.requires_grad
+        for (lo, hi), run in zip(self._level_bounds, self._parent_runs):
+            if run is None or track_grad:
+                par = T[self.parent[lo:hi]]  # [J, 3, 4, N]
+            else:  # a view: one parent broadcast over the level, or consecutive parents
+                par = T[run[0]:run[1]]
+            # T_par (3 x 4) @ local (4 x 4), summed over the inner index
+            product = par[:, :, :, None] * local[lo - 1:hi - 1, None]
+            if track_grad:
+                T[lo:hi] = product.sum(2)
+            else:
+                torch.sum(product, dim=2, out=T[lo:hi])
         return T
 
     def forward(self, q: torch.Tensor) -> torch.Tensor:
