@@ -19,8 +19,9 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
 
 With the tracker's fast path (the paper preset: Eq. 6 + Eq. 9, fused FK) the FK, FK + proj
-and likelihood stages are its own: FK particle last, edge points as ``grid_sample``'s grid
-(``body.EdgeGrid``), map and validity reads (``cues.edge_grid``).
+and likelihood stages are its own, run in its chunks of ``tracker.chunk_particles``: FK
+particle last, edge points as ``grid_sample``'s grid (``body.EdgeGrid``), map and validity
+reads (``cues.edge_grid``).
 - total = image line (configured backend) + one filter step, and fps = 1000 / total; the
   paper's 66 ms = 14 + 23 + 29 ms (image line, FK + projection, likelihood) at N = 1000.
 
@@ -55,7 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from torchmocap.config import load_config, replace_path  # noqa: E402
 from torchmocap.cues import sample_map  # noqa: E402
 from torchmocap.cues.distance import log_p_distance_missing  # noqa: E402
-from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_grid  # noqa: E402
+from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums  # noqa: E402
 from torchmocap.imaging import ImageLine  # noqa: E402
 from torchmocap.io import open_sequence  # noqa: E402
 from torchmocap.tracker import Tracker  # noqa: E402
@@ -149,25 +150,37 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         fk = model.fused_fk
         cfg_c = tracker.config.cues
         ones = torch.ones_like(maps.gradient)
-        if tracker.use_fast_path:  # the tracker's own stages (Tracker._fast_log_likelihood)
+        if tracker.use_fast_path:  # the tracker's own stages (Tracker._fast_log_likelihood), in its chunks
+            chunk = tracker.config.tracker.chunk_particles
+            q_chunks = q.split(chunk) if 0 < chunk < n else [q]
+
             def fk_only():
-                return fk.frames_particles_last(q)
+                return [fk.frames_particles_last(qc) for qc in q_chunks]
 
-            def fk_proj():  # FK, face and hand points, edge points as grid_sample's grid
-                frames = fk.frames_particles_last(q)
-                return tracker.edge_grid(frames, with_inside=True), model.blob_points_from_frames(frames)
+            def fk_proj():  # FK, face and hand points, edge points as grid_sample's grids
+                out = []
+                for qc in q_chunks:
+                    frames = fk.frames_particles_last(qc)
+                    out.append((tracker.edge_grid(frames), model.blob_points_from_frames(frames)))
+                return out
 
-            (grid, inside), points = fk_proj()
+            projected = fk_proj()
+            squares = "eq2" in tracker.likelihood.terms
+            edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
+
+            def reads(pts):
+                return read_edge_sums(maps.gradient, pts.grids, cfg_c.sample_mode, ones, pts.inside, pts.num_points,
+                                      squares)
 
             def likelihood():  # map reads, Eq. 6 (or 2), Eq. 9, upright prior
-                g, valid = read_edge_grid(maps.gradient, grid, cfg_c.sample_mode, ones, inside)
-                edge = (log_p_edge_ssd_grid if "eq2" in tracker.likelihood.terms else log_p_edge_sad_grid)(
-                    g, valid, cfg_c.sigma_g, cfg_c.per_camera)
-                return edge + log_p_distance_missing(points, positions, present, cfg_c.sigma_d_mm,
-                                                     cfg_c.blob_depth_weight) + tracker.log_prior(q)
+                out = []
+                for qc, (pts, points) in zip(q_chunks, projected):
+                    out.append(edge_term(reads(pts), cfg_c.sigma_g, cfg_c.per_camera) + log_p_distance_missing(
+                        points, positions, present, cfg_c.sigma_d_mm, cfg_c.blob_depth_weight) + tracker.log_prior(qc))
+                return out
 
             def map_reads():
-                return read_edge_grid(maps.gradient, grid, cfg_c.sample_mode, ones, inside)
+                return [reads(pts) for pts, _ in projected]
         else:
             def fk_only():
                 return model.link_poses(q)

@@ -28,7 +28,7 @@ from .camera import StereoRig
 from .config import ConfigError, TrackConfig
 from .cues import CueInputs, Likelihood, region_samples, sample_map
 from .cues.distance import log_p_distance_missing
-from .cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_grid
+from .cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
 from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, attached_to_shirt,
@@ -251,16 +251,18 @@ class Tracker:
         ``gradient [C, 1, H, W]``. No gradients (see ``EdgeGrid``)."""
         cfg, terms = self.config.cues, self.likelihood.terms
         ones = torch.ones_like(gradient)
-        edge_term = log_p_edge_ssd_grid if "eq2" in terms else log_p_edge_sad_grid
+        squares = "eq2" in terms
+        edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
         use_edges = bool(terms & {"eq2", "eq6"})
 
         def one_chunk(q: torch.Tensor) -> torch.Tensor:
             frames = self.model.fused_fk.frames_particles_last(q)
             log_l = self.log_prior(q)
             if use_edges:
-                grid, inside = self.edge_grid(frames, with_inside=True)
-                g, valid = read_edge_grid(gradient, grid, cfg.sample_mode, ones, inside)
-                log_l = log_l + edge_term(g, valid, cfg.sigma_g, cfg.per_camera)
+                points = self.edge_grid(frames)
+                sums = read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
+                                      points.num_points, squares=squares)
+                log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
             if "eq9" in terms:
                 model_points = self.model.blob_points_from_frames(frames)
                 log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,

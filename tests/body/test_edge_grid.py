@@ -7,14 +7,15 @@ import torch
 import torch.nn.functional as F
 
 from torchmocap.body import BodyModel
-from torchmocap.body.edge_grid import EdgeGrid
+from torchmocap.body.edge_grid import FAR, EdgeGrid, group_parts
 from torchmocap.camera import StereoRig
 from torchmocap.cues.edge import pixels_to_grid
 
 
-def distorted_rig(width=320, height=240):
+def distorted_rig(width=320, height=240, rational=False):
     K = [[390.0, 0, 160], [0, 390, 120], [0, 0, 1]]
-    return StereoRig.create(K, [-0.3, 0.1, 0.001, 0.001, 0.0], K, [-0.25, 0.05, 0, 0, 0],
+    d_left = [-0.3, 0.1, 0.001, 0.001, 0.01, 0.05, 0.01, 0.002] if rational else [-0.3, 0.1, 0.001, 0.001, 0.0]
+    return StereoRig.create(K, d_left, K, [-0.25, 0.05, 0, 0, 0],
                             cv2.Rodrigues(np.array([0.0, 0.02, 0.0]))[0], [-110.0, 0, 0], width, height)
 
 
@@ -27,32 +28,48 @@ def random_poses(model, n, seed):
     return model.clamp(q)
 
 
-@pytest.mark.parametrize("rig", [StereoRig.paper_default(), distorted_rig(), distorted_rig(400, 300)],
-                         ids=["pinhole", "distorted", "distorted-400x300"])
+def edge_grid(model, rig, spacing_px=2.0):
+    sampler = model.edge_sampler(rig, spacing_px=spacing_px)
+    return sampler, EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+
+
+def test_group_parts():
+    assert group_parts([70, 44, 39, 44, 39]) == [(0, 1), (1, 5)]
+    assert group_parts([10, 10, 10]) == [(0, 3)]
+    assert group_parts([10, 30, 10]) == [(0, 1), (1, 2), (2, 3)]
+
+
+@pytest.mark.parametrize("rig", [StereoRig.paper_default(), distorted_rig(), distorted_rig(400, 300, rational=True)],
+                         ids=["pinhole", "distorted", "rational-400x300"])
 def test_grid_points_equal_the_sampler_points(rig):
     model = BodyModel()
-    sampler = model.edge_sampler(rig, spacing_px=2.0)
-    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    sampler, grid_edges = edge_grid(model, rig)
     q = random_poses(model, 64, seed=0)
     ref = sampler(model.link_poses(q))
-    grid = grid_edges(model.fused_fk.frames_particles_last(q))  # [C, P, N, 2]
-    assert grid.shape == (2, sampler.num_points, 64, 2) and grid.is_contiguous()
+    points = grid_edges(model.fused_fk.frames_particles_last(q))
+    assert points.num_points == sampler.num_points and len(points.grids) == len(grid_edges.groups)
     expected = pixels_to_grid(ref.uv, rig.height, rig.width).permute(1, 2, 0, 3)  # [C, P, N, 2]
     valid = ref.valid.permute(1, 2, 0)  # [C, P, N]
     scale = torch.tensor([rig.width / 2.0, rig.height / 2.0])
-    # valid points: the same pixels (float32 rounding of ~1e-4 px)
-    err_px = ((grid - expected).abs() * scale).amax(-1)[valid]
-    assert valid.sum() > 1000 and float(err_px.max()) < 1e-3
-    # the nearest read of a ones map (the fast path's validity) is the sampler's mask
     ones = torch.ones(2, 1, rig.height, rig.width)
-    inside = F.grid_sample(ones, grid, mode="nearest", padding_mode="zeros", align_corners=False)[:, 0] > 0.5
-    assert not valid.all() and torch.equal(inside, valid)
+    seen = torch.zeros(sampler.num_points, dtype=torch.bool)
+    for grid, index in zip(points.grids, grid_edges.group_point_index):
+        assert grid.shape == (2, index.numel(), 64, 2) and grid.is_contiguous()
+        real = index >= 0
+        seen[index[real]] = True
+        # valid points: the same pixels (float32 rounding of ~1e-4 px)
+        err_px = ((grid[:, real] - expected[:, index[real]]).abs() * scale).amax(-1)[valid[:, index[real]]]
+        assert float(err_px.max()) < 1e-3
+        # the nearest read of a ones map (the fast path's validity) is the sampler's mask; padding is out
+        inside = F.grid_sample(ones, grid, mode="nearest", padding_mode="zeros", align_corners=False)[:, 0] > 0.5
+        assert torch.equal(inside[:, real], valid[:, index[real]])
+        assert not inside[:, ~real].any() and bool((grid[:, ~real, :, 0] == FAR).all())
+    assert bool(seen.all()) and not valid.all() and valid.sum() > 1000  # every point once
 
 
 def test_grid_points_refuse_gradients_with_a_clear_error():
     model = BodyModel()
-    sampler = model.edge_sampler(distorted_rig())
-    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    _, grid_edges = edge_grid(model, distorted_rig())
     q = model.rest_pose[None].repeat(3, 1).requires_grad_(True)
     with pytest.raises(ValueError, match="SilhouetteEdges"):
         grid_edges(model.fused_fk.frames_particles_last(q))
@@ -60,13 +77,11 @@ def test_grid_points_refuse_gradients_with_a_clear_error():
 
 def test_inside_flag_means_every_point_is_in_the_image():
     model = BodyModel()
-    rig = distorted_rig()
-    sampler = model.edge_sampler(rig, spacing_px=2.0)
-    grid_edges = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index])
+    sampler, grid_edges = edge_grid(model, distorted_rig())
     q = model.rest_pose[None].repeat(4, 1)
     q[:, 2] = 3000.0  # whole body in view
-    _, inside = grid_edges(model.fused_fk.frames_particles_last(q), with_inside=True)
-    assert bool(inside) and bool(sampler(model.link_poses(q)).valid.all())
+    assert bool(grid_edges(model.fused_fk.frames_particles_last(q)).inside)
+    assert bool(sampler(model.link_poses(q)).valid.all())
     q[2, 0] = 1200.0  # one particle partly out of the image
-    grid, inside = grid_edges(model.fused_fk.frames_particles_last(q), with_inside=True)
-    assert not bool(inside) and not bool(sampler(model.link_poses(q)).valid.all())
+    assert not bool(grid_edges(model.fused_fk.frames_particles_last(q)).inside)
+    assert not bool(sampler(model.link_poses(q)).valid.all())

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from torchmocap.cues.edge import log_p_edge_sad, log_p_edge_ssd, pixels_to_grid, sample_map
-from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_grid
+from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
 
 
 def points_and_maps(seed, N=40, C=2, P=30, H=12, W=16):
@@ -21,20 +21,25 @@ def points_and_maps(seed, N=40, C=2, P=30, H=12, W=16):
     return maps, uv, valid
 
 
+def as_grids(uv, H, W, split=11):
+    """``[N, C, P, 2]`` pixels -> two grids ``[C, P_g, N, 2]`` (the points split in two groups)."""
+    grid = pixels_to_grid(uv, H, W).permute(1, 2, 0, 3).contiguous()
+    return [grid[:, :split].contiguous(), grid[:, split:].contiguous()]
+
+
 @pytest.mark.parametrize("per_camera", [True, False])
 @pytest.mark.parametrize("mode", ["bilinear", "nearest"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_grid_cues_equal_the_reference_cues(per_camera, mode, seed):
     maps, uv, valid = points_and_maps(seed)
     g_ref = sample_map(maps, uv, mode)
-    grid = pixels_to_grid(uv, maps.shape[-2], maps.shape[-1]).permute(1, 2, 0, 3).contiguous()  # [C, P, N, 2]
-    g, v = read_edge_grid(maps, grid, mode)
-    torch.testing.assert_close(g, g_ref.permute(1, 2, 0), rtol=0, atol=1e-6)
-    assert torch.equal(v > 0.5, valid.permute(1, 2, 0)) and not valid[0, 1].any()
-    torch.testing.assert_close(log_p_edge_sad_grid(g, v, 0.2, per_camera), log_p_edge_sad(g_ref, valid, 0.2, per_camera),
+    sums = read_edge_sums(maps, as_grids(uv, 12, 16), mode, squares=True)
+    torch.testing.assert_close(sums.total, (g_ref * valid).sum(-1).T, rtol=1e-5, atol=1e-5)
+    assert torch.equal(sums.count, valid.sum(-1).T.float()) and not valid[0, 1].any()
+    torch.testing.assert_close(log_p_edge_sad_grid(sums, 0.2, per_camera), log_p_edge_sad(g_ref, valid, 0.2, per_camera),
                                rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(log_p_edge_ssd_grid(g, v, 0.2, per_camera), log_p_edge_ssd(g_ref, valid, 0.2, per_camera),
-                               rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(log_p_edge_ssd_grid(sums, 0.2, per_camera), log_p_edge_ssd(g_ref, valid, 0.2, per_camera),
+                               rtol=1e-5, atol=1e-4)
 
 
 @pytest.mark.parametrize("per_camera", [True, False])
@@ -42,18 +47,21 @@ def test_grid_cues_with_every_point_inside(per_camera):
     maps, uv, _ = points_and_maps(2)
     uv = uv.clamp(min=0.0) % torch.tensor([15.0, 11.0])  # all inside the 16 x 12 image
     g_ref = sample_map(maps, uv)
-    grid = pixels_to_grid(uv, 12, 16).permute(1, 2, 0, 3).contiguous()
-    g, v = read_edge_grid(maps, grid, inside=torch.tensor(True))
-    assert v is None
-    torch.testing.assert_close(log_p_edge_sad_grid(g, v, 0.2, per_camera), log_p_edge_sad(g_ref, None, 0.2, per_camera),
+    sums = read_edge_sums(maps, as_grids(uv, 12, 16), inside=torch.tensor(True), num_points=30, squares=True)
+    assert sums.count == 30
+    torch.testing.assert_close(log_p_edge_sad_grid(sums, 0.2, per_camera), log_p_edge_sad(g_ref, None, 0.2, per_camera),
                                rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(log_p_edge_ssd_grid(g, v, 0.2, per_camera), log_p_edge_ssd(g_ref, None, 0.2, per_camera),
-                               rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(log_p_edge_ssd_grid(sums, 0.2, per_camera), log_p_edge_ssd(g_ref, None, 0.2, per_camera),
+                               rtol=1e-5, atol=1e-4)
 
 
-def test_read_edge_grid_checks_shapes():
+def test_read_edge_sums_checks_its_inputs():
     maps = torch.rand(2, 1, 8, 8)
     with pytest.raises(ValueError, match=r"\[C, P, N, 2\]"):
-        read_edge_grid(maps, torch.zeros(3, 4, 5, 2))
+        read_edge_sums(maps, [torch.zeros(3, 4, 5, 2)])
     with pytest.raises(ValueError, match="mode"):
-        read_edge_grid(maps, torch.zeros(2, 4, 5, 2), "bicubic")
+        read_edge_sums(maps, [torch.zeros(2, 4, 5, 2)], "bicubic")
+    with pytest.raises(ValueError, match="num_points"):
+        read_edge_sums(maps, [torch.zeros(2, 4, 5, 2)], inside=torch.tensor(True))
+    with pytest.raises(ValueError, match="squares"):
+        log_p_edge_ssd_grid(read_edge_sums(maps, [torch.zeros(2, 4, 5, 2)]), 0.2)

@@ -2,28 +2,71 @@
 
 The likelihood's fast path (``Tracker.make_log_likelihood``, paper preset) needs the edge points
 only to read the spread gradient map. ``EdgeGrid`` computes the same points as
-``SilhouetteEdges.forward`` (same cones, same knots, same weights), but
+``SilhouetteEdges.forward`` (same cones, same knots, same interpolation weights), but
 
 - from the FK's particle-last frames ``[F, 3, 4, N]`` (``FusedFK.frames_particles_last``): every
   step before the point GEMM is an elementwise op over contiguous rows of N values;
 - in ``grid_sample``'s normalised coordinates (align_corners=False): the pixel -> [-1, 1] map is
   folded into the intrinsics, so no pass over the points converts them;
-- in ``grid_sample``'s layout ``[C, P, N, 2]`` (one batch entry per camera, a P x N "image" of
-  points), written once by one batched GEMM ``[P, K * lines] @ [C, K * lines, 2 N]``.
+- in ``grid_sample``'s layout ``[C, P_g, N, 2]`` (one batch entry per camera, a P_g x N
+  "image" of points), written by one batched GEMM per *group* of parts. A part's points depend
+  only on its own 2 x K knots, so instead of one dense ``[P, K * lines]`` weight matrix (96%
+  zeros) the parts of similar length share a ``[parts, rows, 2 K + 1]`` block GEMM, their
+  shorter lines padded to the group's longest with rows that pick a constant "far" knot
+  outside the image (read 0, never counted). For the upper body: the torso, and the four arm
+  parts (39-44 points a line, 4% padding): ~5x fewer GEMM flops than the dense matrix.
 
-Lines with an end behind a camera are moved far outside the image, where they read 0 and are
-not counted (see ``cues.edge_grid``). It computes no gradients (in-place, fused ops); the
-reference path ``SilhouetteEdges`` + ``cues.sample_map`` is the differentiable one. ``tests/body/test_edge_grid.py`` keeps the points equal to
+Lines with an end behind a camera are moved far outside the image as well. It computes no
+gradients (in-place, fused ops); the reference path ``SilhouetteEdges`` + ``cues.sample_map`` is
+the differentiable one. ``tests/body/test_edge_grid.py`` keeps the points equal to
 ``SilhouetteEdges``'.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from .edges import SilhouetteEdges
 
-__all__ = ["EdgeGrid"]
+__all__ = ["EdgeGrid", "GridPoints", "group_parts"]
+
+FAR = -1e6
+"""Grid x coordinate of points that must read 0 and count as invalid (far outside the image)."""
+
+
+@dataclass(frozen=True)
+class GridPoints:
+    """The edge points of N configurations as ``grid_sample`` grids, one per group of parts.
+
+    Attributes:
+        grids: ``[C, P_g, N, 2]`` normalised coordinates (align_corners=False) per group; padding
+            rows sit at x = ``FAR``.
+        inside: 0-d bool, True when every knot of every line lies inside the image in every
+            camera (then so does every point: points are convex combinations of neighbouring
+            knots, and the image is convex).
+        num_points: P, the real (unpadded) points per camera over all groups.
+    """
+
+    grids: list[torch.Tensor]
+    inside: torch.Tensor
+    num_points: int
+
+
+def group_parts(counts: list[int], max_padding: float = 0.2) -> list[tuple[int, int]]:
+    """Runs ``(start, stop)`` of consecutive parts whose point counts are within ``max_padding``
+    (as a fraction) of the run's largest, so that padding them to it wastes little.
+
+    >>> group_parts([70, 44, 39, 44, 39])
+    [(0, 1), (1, 5)]
+    """
+    runs, start = [], 0
+    for i in range(1, len(counts) + 1):
+        if i == len(counts) or not (1 - max_padding) * max(counts[start:i + 1]) <= min(counts[start:i + 1]):
+            runs.append((start, i))
+            start = i
+    return runs
 
 
 def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -58,7 +101,7 @@ class EdgeGrid(torch.nn.Module):
         K, size = edges.K, edges.image_size
         scale = torch.stack((2 * K[:, 0, 0] / size[:, 0], 2 * K[:, 1, 1] / size[:, 1]), -1)  # [C, 2]
         offset = torch.stack(((2 * K[:, 0, 2] + 1) / size[:, 0] - 1, (2 * K[:, 1, 2] + 1) / size[:, 1] - 1), -1)
-        as_c = lambda v: v[:, None, None, None].contiguous()  # noqa: E731  [C] -> [C, 1, 1, 1]
+        as_c = lambda v: v[:, None, None, None, None].contiguous()  # noqa: E731  [C] -> [C, 1, 1, 1, 1]
         self.register_buffer("sx", as_c(scale[:, 0]))
         self.register_buffer("sy", as_c(scale[:, 1]))
         self.register_buffer("ox", as_c(offset[:, 0]))
@@ -72,14 +115,34 @@ class EdgeGrid(torch.nn.Module):
         self.has_rational = bool((d[:, 5:] != 0).any())
         for i, name in enumerate(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")):
             self.register_buffer(name, as_c(d[:, i]))
-        self.register_buffer("weights_T", edges.weights.T.contiguous())  # [P, K * lines]
         self.min_depth_mm = edges.min_depth_mm
-        self.knots = edges.knots
+        self.knots = K_ = edges.knots
         self.num_points = edges.num_points
+        # Per group of parts: weights [parts, 2 n_max, 2 K + 1] taken from the sampler's dense
+        # weights (part p's rows: its two lines' knots; columns: its 2 n_p points), padding rows
+        # on the far knot (index 2 K); and, for tests, the sampler's index of every row (-1: pad).
+        counts = edges.points_per_part
+        first = [2 * sum(counts[:p]) for p in range(len(counts))]  # first point of each part (2 lines)
+        self.groups = group_parts(counts)
+        self.group_point_index = []
+        for g, (lo, hi) in enumerate(self.groups):
+            n_max = max(counts[lo:hi])
+            w = torch.zeros(hi - lo, 2 * n_max, 2 * K_ + 1)
+            index = torch.full((hi - lo, 2 * n_max), -1, dtype=torch.long)
+            for j, p in enumerate(range(lo, hi)):  # construction only
+                n = counts[p]
+                block = edges.weights[2 * K_ * p:2 * K_ * (p + 1), first[p]:first[p] + 2 * n].T  # [2 n, 2 K]
+                for side in range(2):
+                    rows = slice(side * n_max, side * n_max + n)
+                    w[j, rows, :2 * K_] = block[side * n:(side + 1) * n]
+                    w[j, side * n_max + n:(side + 1) * n_max, 2 * K_] = 1.0
+                    index[j, rows] = torch.arange(first[p] + side * n, first[p] + (side + 1) * n)
+            self.register_buffer(f"group_weights_{g}", w.to(edges.weights.device))
+            self.group_point_index.append(index.reshape(-1))
 
     def _distort_to_grid(self, x: torch.Tensor, y: torch.Tensor, out: torch.Tensor) -> None:
-        """Normalised undistorted ``x, y [C, lines, K, N]`` -> grid coordinates written into
-        ``out [C, lines, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
+        """Normalised undistorted ``x, y [C, Pr, side, K, N]`` -> grid coordinates written into
+        ``out [C, Pr, side, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
         if not self.has_distortion:
             torch.addcmul(self.ox, x, self.sx, out=out[..., 0])
             torch.addcmul(self.oy, y, self.sy, out=out[..., 1])
@@ -97,11 +160,8 @@ class EdgeGrid(torch.nn.Module):
         torch.addcmul(self.ox, xd, self.sx, out=out[..., 0])
         torch.addcmul(self.oy, yd, self.sy, out=out[..., 1])
 
-    def forward(self, frames: torch.Tensor, with_inside: bool = False):
-        """``frames [F, 3, 4, N]`` (T_world_frame, particle axis last) -> ``grid [C, P, N, 2]``,
-        and with ``with_inside`` also ``inside``: a 0-d bool tensor, True when every knot of
-        every line lies inside the image in every camera (then so does every point: points are
-        convex combinations of neighbouring knots, and the image is convex)."""
+    def forward(self, frames: torch.Tensor) -> GridPoints:
+        """``frames [F, 3, 4, N]`` (T_world_frame, particle axis last) -> ``GridPoints``."""
         if torch.is_grad_enabled() and frames.requires_grad:
             raise ValueError("EdgeGrid is the tracker's no-gradient fast path (it writes in place); "
                              "for gradients use SilhouetteEdges (BodyModel.edge_sampler) and cues.sample_map")
@@ -126,13 +186,21 @@ class EdgeGrid(torch.nn.Module):
         z = Xc[:, :, 2:]
         xy = (Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
         knots = torch.lerp(xy[:, :, :1], xy[:, :, 1:], self.knot_tau)  # [C, lines, K, 2, N]
-        knots_grid = knots.new_empty(C, lines, self.knots, N, 2)
-        self._distort_to_grid(knots[:, :, :, 0], knots[:, :, :, 1], knots_grid)
-        behind = (z[:, :, 0] <= self.min_depth_mm).view(C, lines, 2, N).any(2)  # [C, lines, N]
-        knots_grid[..., 0].masked_fill_(behind[:, :, None], -1e6)  # far outside: reads 0, invalid
-        knots_grid = knots_grid.view(C, lines * self.knots, 2 * N)  # [C, K * lines, (N, xy)]
-        grid = (self.weights_T @ knots_grid).view(C, -1, N, 2)
-        if not with_inside:
-            return grid
+        K = self.knots
+        # the GEMMs' input: per part its 2 K knots and the far knot, [C, Pr, 2 K + 1, N, 2]
+        knots_grid = knots.new_empty(C, Pr, 2 * K + 1, N, 2)
+        knots_grid[:, :, 2 * K, :, 0] = FAR
+        knots_grid[:, :, 2 * K, :, 1] = 0.0
+        real = knots_grid[:, :, :2 * K].view(C, Pr, 2, K, N, 2)
+        knots = knots.view(C, Pr, 2, K, 2, N)
+        self._distort_to_grid(knots[..., 0, :], knots[..., 1, :], real)
+        behind = (z[:, :, 0] <= self.min_depth_mm).view(C, Pr, 2, 1, 2, N).any(4)  # [C, Pr, side, 1, N]
+        real[..., 0].masked_fill_(behind, FAR)
+        grids = []
+        for g, (lo, hi) in enumerate(self.groups):  # a loop over the (two) groups of parts
+            w = getattr(self, f"group_weights_{g}")  # [parts, rows, 2 K + 1]
+            out = w @ knots_grid[:, lo:hi].reshape(C, hi - lo, 2 * K + 1, 2 * N)  # [C, parts, rows, 2 N]
+            grids.append(out.view(C, -1, N, 2))
         # a margin of 1e-5 (~1e-3 px) for the GEMM's rounding
-        return grid, knots_grid.abs().amax() <= 1.0 - 1e-5
+        inside = real.abs().amax() <= 1.0 - 1e-5
+        return GridPoints(grids, inside, self.num_points)
