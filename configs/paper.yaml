@@ -79,3 +79,4 @@ tracker:
   blobs_attached_to_shirt: true
   partitioned: false
   chunk_particles: 500
+  fast_chunk_particles: 1000

@@ -77,3 +77,4 @@ tracker:
   blobs_attached_to_shirt: true
   partitioned: true
   chunk_particles: 500
+  fast_chunk_particles: 1000

@@ -43,15 +43,19 @@ def test_chunked_likelihood_equals_the_whole_batch(scene):
     base = replace_path(TrackConfig(), "tracker.device", "cpu")
     values = {}
     for chunk in (0, 128):
-        tracker = Tracker(replace_path(base, "tracker.chunk_particles", chunk), seq.rig, seq.subject, seq.fps)
+        cfg = replace_path(replace_path(base, "tracker.chunk_particles", chunk), "tracker.fast_chunk_particles", chunk)
+        tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
         maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
         blobs = tracker.blob_detector(maps.skin)
         gen = torch.Generator().manual_seed(0)
         q = tracker.model.rest_pose + 0.05 * torch.randn(300, tracker.model.D, generator=gen)
         q[:, :3] = torch.from_numpy(seq.truth_poses[1][3, :3]).float()  # at the person's root
-        values[chunk] = tracker.make_log_likelihood(maps, blobs)(q)
-    assert values[0].shape == (300,) and float(values[0].std()) > 0.1  # particles differ
-    torch.testing.assert_close(values[128], values[0], rtol=1e-5, atol=1e-4)
+        for fast in (True, False):
+            tracker.use_fast_path = fast
+            values[chunk, fast] = tracker.make_log_likelihood(maps, blobs)(q)
+    for fast in (True, False):
+        assert values[0, fast].shape == (300,) and float(values[0, fast].std()) > 0.1  # particles differ
+        torch.testing.assert_close(values[128, fast], values[0, fast], rtol=1e-5, atol=1e-4)
 
 
 @pytest.mark.parametrize("likelihood", ["eq6+eq9", "eq2", "eq9"])
@@ -61,7 +65,8 @@ def test_fast_path_likelihood_equals_the_reference_path(scene, likelihood):
     seq = open_sequence(scene)
     frame = seq[3]
     cfg = replace_path(replace_path(TrackConfig(), "tracker.device", "cpu"), "cues.likelihood", likelihood)
-    tracker = Tracker(replace_path(cfg, "tracker.chunk_particles", 128), seq.rig, seq.subject, seq.fps)
+    tracker = Tracker(replace_path(replace_path(cfg, "tracker.chunk_particles", 128), "tracker.fast_chunk_particles", 128),
+                      seq.rig, seq.subject, seq.fps)
     assert tracker.use_fast_path
     maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
     blobs = tracker.blob_detector(maps.skin)

@@ -216,19 +216,20 @@ class Tracker:
 
     def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
-        (``chunked``: ``tracker.chunk_particles`` at a time; False for callers whose particle
+        (``chunked``: ``tracker.chunk_particles`` at a time, ``fast_chunk_particles`` on the fast
+        path; False for callers whose particle
         rows are tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-        chunk = self.config.tracker.chunk_particles if chunked else 0
+        fast = self.use_fast_path and maps.gradient.dim() == 4
+        t = self.config.tracker
+        chunk = (t.fast_chunk_particles if fast else t.chunk_particles) if chunked else 0
 
         def reference_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
             return self.likelihood(inputs) + self.log_prior(q)
 
-        fast_chunk = None
-        if self.use_fast_path and maps.gradient.dim() == 4:
-            fast_chunk = self._fast_log_likelihood(maps.gradient, positions, present)
+        fast_chunk = self._fast_log_likelihood(maps.gradient, positions, present) if fast else None
 
         def one_chunk(q: torch.Tensor) -> torch.Tensor:
             # the fast path computes no gradients: q that needs them (refinement) takes the reference
