@@ -45,7 +45,12 @@ def _cfg(particles, seed=0, init_frames=None):
 
 
 def _tracker(seq, particles, seed=0, init_frames=None):
-    return Tracker(_cfg(particles, seed, init_frames), seq.rig, seq.subject, seq.fps)
+    tracker = Tracker(_cfg(particles, seed, init_frames), seq.rig, seq.subject, seq.fps)
+    # BatchTracker evaluates the reference likelihood path (its maps are per sequence); the
+    # serial tracker it is compared with draw for draw must too: the fast path's values agree
+    # to ~1e-5, enough to flip a resampling draw now and then
+    tracker.use_fast_path = False
+    return tracker
 
 
 def _errors(results, seq):

@@ -354,7 +354,15 @@ class Tracker:
         self.color_note = f"learned from the first frame: shirt_hsi {r(shirt)}, skin_hsi {r(skin)}"
 
     def find_blobs(self, maps, shirt: ShirtAnchor | None) -> BlobObservation:
-        """The frame's face and hand blobs.
+        """The frame's face and hand blobs (``_search_blobs``), each dropped unless it touches
+        the shirt when ``tracker.blobs_attached_to_shirt`` (``imaging.attached_to_shirt``)."""
+        blobs = self._search_blobs(maps, shirt)
+        if self.config.tracker.blobs_attached_to_shirt:
+            blobs = attached_to_shirt(blobs, maps.shirt, self.blob_radii_mm, float(self.rig.left.K[0, 0]))
+        return blobs
+
+    def _search_blobs(self, maps, shirt: ShirtAnchor | None) -> BlobObservation:
+        """The frame's face and hand blob candidates.
 
         Once the particle cloud has settled (5 frames after a (re-)initialisation) each blob is
         searched near the last estimate's face and hand (``imaging.local_blobs``); a hand lost
@@ -448,8 +456,6 @@ class Tracker:
         timings["imaging"] = (t1 - t0) * 1e3
         shirt = find_shirt(maps.shirt, self.rig) if self.q is None else None
         blobs = self.find_blobs(maps, shirt)
-        if self.config.tracker.blobs_attached_to_shirt:
-            blobs = attached_to_shirt(blobs, maps.shirt, self.blob_radii_mm, float(self.rig.left.K[0, 0]))
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 
