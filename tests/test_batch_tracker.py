@@ -81,22 +81,27 @@ def test_two_sequences_track_like_serial(scenes):
     """Two sequences in one batch (S = 2) track to errors like those of the two runs one by one.
 
     Threshold: at N = 120 the error over the last 10 of 24 frames of one run spreads by ~40 mm (std)
-    from seed to seed on these scenes, so the mean over the two sequences of one mode has a
-    standard error of ~28 mm and the difference of the two modes' means ~40 mm; 120 mm is 3 of
-    those. ``tests/test_evaluate.py`` compares 4 runs per mode.
+    from seed to seed on these scenes, and now and then a run loses the person on these tiny
+    1 s scenes (one of 8 runs at 409 mm): each mode runs 2 seeds, so the mean over the two
+    sequences and seeds of one mode has a standard error of ~20 mm and the difference of the
+    two modes' means ~28 mm; 120 mm is 4 of those. ``tests/test_evaluate.py`` compares 4 runs
+    per mode.
     """
     names, n, T = ("wave", "turn"), 120, 24
-    batch = BatchTracker([_tracker(scenes[name], n) for name in names])
     frames = {name: list(scenes[name].frames(0, T)) for name in names}
-    batched = [[], []]
-    for i in range(T):
-        for k, r in enumerate(batch.step([(frames[name][i].left, frames[name][i].right) for name in names], i)):
-            batched[k].append(r)
-    assert batch.q.shape == (2, n, batch.D)
-    err_b = np.array([_errors(batched[k], scenes[name])[-10:].mean() for k, name in enumerate(names)])
-    err_s = np.array([_errors(list(_tracker(scenes[name], n).run(frames[name])), scenes[name])[-10:].mean()
+    err_b, err_s = [], []
+    for seed in (0, 1):
+        batch = BatchTracker([_tracker(scenes[name], n, seed) for name in names])
+        batched = [[], []]
+        for i in range(T):
+            for k, r in enumerate(batch.step([(frames[name][i].left, frames[name][i].right) for name in names], i)):
+                batched[k].append(r)
+        assert batch.q.shape == (2, n, batch.D)
+        assert all(r.state == "tracking" for k in range(2) for r in batched[k][20:])  # init_frames = 20
+        err_b.append([_errors(batched[k], scenes[name])[-10:].mean() for k, name in enumerate(names)])
+        err_s.append([_errors(list(_tracker(scenes[name], n, seed).run(frames[name])), scenes[name])[-10:].mean()
                       for name in names])
-    assert all(r.state == "tracking" for k in range(2) for r in batched[k][20:])  # init_frames = 20
+    err_b, err_s = np.array(err_b).mean(0), np.array(err_s).mean(0)  # per sequence, over the seeds
     assert err_b.max() < 400.0, (err_b.round(), err_s.round())  # both near the person (the filter ran)
     assert abs(err_b.mean() - err_s.mean()) < 120.0, (err_b.round(), err_s.round())
 

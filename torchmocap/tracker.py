@@ -14,7 +14,6 @@ the estimate's head and hands and the blobs that were seen.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator
@@ -22,23 +21,19 @@ from typing import Iterable, Iterator
 import numpy as np
 import torch
 
-from .body import BodyModel, SubjectMeasurements
-from .body.edge_grid import EdgeGrid
+from .body import BodyModel, EdgeGrid, SubjectMeasurements
 from .camera import StereoRig
 from .config import ConfigError, TrackConfig
-from .cues import CueInputs, Likelihood, region_samples, sample_map
-from .cues.distance import log_p_distance_missing
-from .cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
+from .cues import Likelihood
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
+from .tracker_likelihood import FAST_PATH_TERMS, TrackerLikelihood
 from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, attached_to_shirt,
                       find_shirt, local_blobs)
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
 STAGES = ("imaging", "blobs", "filter", "estimate")
-FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
-"""Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
 
 
 def resolve_device(name: str) -> torch.device:
@@ -83,7 +78,7 @@ def _merge_blobs(first: BlobObservation, second: BlobObservation) -> BlobObserva
                            pick(first.centroids_px, second.centroids_px), pick(first.areas_px, second.areas_px))
 
 
-class Tracker:
+class Tracker(TrackerLikelihood):
     """Markerless stereo tracker of one person (the paper's system, batched).
 
     Args:
@@ -109,7 +104,7 @@ class Tracker:
         # The fast path: FK particle last -> edge points as grid_sample's grid -> Eq. 2/6 + Eq. 9
         # (the same numbers as the reference path through cue_inputs and Likelihood, ~3x faster).
         self.use_fast_path = config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
-        self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index])
+        self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index]).to(self.device)
         t = config.tracker
         sigma = self.model.noise_sigma * (t.reference_fps / self.fps) * t.noise_scale
         self.filter = ParticleFilter(config.filter, sigma, self.model.lower, self.model.upper)
@@ -126,23 +121,6 @@ class Tracker:
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
         self.reset()
-
-    def _make_partitions(self):
-        """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
-        m, b = self.model, self.config.body
-        groups = [
-            ([n for n in m.dof_names if n.startswith(("root_", "neck_"))], ("torso",), 0),
-            ([n for n in m.dof_names if n.startswith("left_") and not n.startswith(("left_hip", "left_knee"))],
-             ("left_upper_arm", "left_forearm"), 1),
-            ([n for n in m.dof_names if n.startswith("right_") and not n.startswith(("right_hip", "right_knee"))],
-             ("right_upper_arm", "right_forearm"), 2),
-        ]
-        out = []
-        for dofs, parts, blob_row in groups:
-            sampler = m.edge_sampler(self.rig, b.edge_spacing_px, b.min_distance_mm, parts=parts)
-            cols = torch.tensor([m.dof_names.index(n) for n in dofs], device=self.device)
-            out.append((cols, sampler, blob_row, sampler.num_points / self.sampler.num_points))
-        return out
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
@@ -191,132 +169,6 @@ class Tracker:
         q[:, i("root_pitch")] = 0.1 * torch.randn(N, generator=g, device=dev)
         q[:, i("root_roll")] = 0.1 * torch.randn(N, generator=g, device=dev)
         return m.clamp(q)
-
-    # ------------------------------------------------------------ likelihood
-    def log_prior(self, q: torch.Tensor) -> torch.Tensor:
-        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt."""
-        lean = q[:, self.lean_cols] / self.config.tracker.upright_sigma_rad
-        return -0.5 * (lean * lean).sum(-1)
-
-    def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor) -> CueInputs:
-        """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
-        samples when Eq. 3 is used), the model's face and hand points, and the frame's maps and
-        blobs (``positions [3, 3]`` mm, ``present [3]``)."""
-        pose = self.model(q)
-        edges = sampler(pose.link_poses, with_normals=self.needs_normals)
-        region_uv = None
-        if self.needs_region:
-            a, b, half = sampler.part_axes(pose.link_poses)
-            region_uv = region_samples(a, b, half, n_along=8, n_across=3)
-        return CueInputs(
-            maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
-            edge_valid=edges.valid, region_uv=region_uv,
-            model_points_mm=self.model.blob_points_from_links(pose.link_poses),
-            blob_positions_mm=positions, blob_present=present)
-
-    def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
-        """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
-        (``chunked``: ``tracker.chunk_particles`` at a time, ``fast_chunk_particles`` on the fast
-        path; False for callers whose particle
-        rows are tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
-        positions = blobs.positions_mm.to(self.device)
-        present = blobs.present.to(self.device)
-        fast = self.use_fast_path and maps.gradient.dim() == 4
-        t = self.config.tracker
-        chunk = (t.fast_chunk_particles if fast else t.chunk_particles) if chunked else 0
-
-        def reference_chunk(q: torch.Tensor) -> torch.Tensor:
-            inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
-            return self.likelihood(inputs) + self.log_prior(q)
-
-        fast_chunk = self._fast_log_likelihood(maps.gradient, positions, present) if fast else None
-
-        def one_chunk(q: torch.Tensor) -> torch.Tensor:
-            # the fast path computes no gradients: q that needs them (refinement) takes the reference
-            if fast_chunk is None or (q.requires_grad and torch.is_grad_enabled()):
-                return reference_chunk(q)
-            return fast_chunk(q)
-
-        def log_likelihood(q: torch.Tensor) -> torch.Tensor:
-            if chunk <= 0 or q.shape[0] <= chunk:
-                return one_chunk(q)
-            # a loop over blocks of particles, not particles: each block's buffers stay in cache
-            return torch.cat([one_chunk(part) for part in q.split(chunk)])
-
-        return log_likelihood
-
-    def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
-        """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
-        ``q [n, D] -> [n]`` for one chunk: the particles stay particle-last from the FK to the
-        map reads (no ``[N, L, 4, 4]`` poses, no ``[N, C, P, 2]`` pixels, no boolean masks);
-        ``gradient [C, 1, H, W]``. No gradients (see ``EdgeGrid``)."""
-        cfg, terms = self.config.cues, self.likelihood.terms
-        ones = torch.ones_like(gradient)
-        squares = "eq2" in terms
-        edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
-        use_edges = bool(terms & {"eq2", "eq6"})
-
-        def one_chunk(q: torch.Tensor) -> torch.Tensor:
-            frames = self.model.fused_fk.frames_particles_last(q)
-            log_l = self.log_prior(q)
-            if use_edges:
-                points = self.edge_grid(frames)
-                sums = read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
-                                      points.num_points, squares=squares)
-                log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
-            if "eq9" in terms:
-                model_points = self.model.blob_points_from_frames(frames)
-                log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,
-                                                       cfg.blob_depth_weight)
-            return log_l
-
-        return one_chunk
-
-    def make_partition_factors(self, maps, blobs: BlobObservation):
-        """Per-partition log-factors whose sum is the frame's log-likelihood (up to validity
-        counts): each factor applies the configured cues to its parts' edge points and its blob,
-        with the sigmas rescaled so that the per-point and per-blob weights equal the full
-        likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs)."""
-        import dataclasses
-
-        from .cues import evaluate_log_likelihood
-
-        cfg = self.config.cues
-        positions = blobs.positions_mm.to(self.device)
-        present = blobs.present.to(self.device)
-        n_present = max(1, int(blobs.present.sum()))
-        factors = []
-        for cols, sampler, row, share in self.partitions:
-            scale = share ** -0.5
-            cfg_k = dataclasses.replace(cfg, sigma_g=cfg.sigma_g * scale, sigma_r=cfg.sigma_r * scale,
-                                        sigma_search_px=cfg.sigma_search_px * scale,
-                                        sigma_d_mm=cfg.sigma_d_mm * n_present ** 0.5)
-            present_k = torch.zeros_like(present)
-            present_k[row] = present[row]
-
-            def factor(q, sampler=sampler, cfg_k=cfg_k, present_k=present_k, row=row):
-                inputs = self.cue_inputs(q, sampler, maps, positions, present_k)
-                log_l = evaluate_log_likelihood(cfg_k, self.likelihood.terms, inputs)
-                return log_l + self.log_prior(q) if row == 0 else log_l  # the root's stage
-
-            factors.append((cols, factor))
-        return factors
-
-    def score(self, q: torch.Tensor, maps, blobs: BlobObservation) -> tuple[float, float, float]:
-        """(confidence, edge_score, blob_error_mm) of one configuration ``q [D]``."""
-        pose = self.model(q[None])
-        edges = self.sampler(pose.link_poses)
-        g = sample_map(maps.gradient, edges.uv)
-        valid = edges.valid
-        edge_score = float((g * valid).sum() / valid.sum().clamp(min=1))
-        present = blobs.present.to(self.device)
-        if bool(present.any()):
-            d = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0] - blobs.positions_mm.to(self.device), dim=-1)
-            blob_error = float(d[present].mean())
-            blob_term = math.exp(-0.5 * (blob_error / 150.0) ** 2)
-        else:
-            blob_error, blob_term = float("nan"), 1.0
-        return edge_score * blob_term, edge_score, blob_error
 
     # ------------------------------------------------------------------ step
     def _predicted_blob_points(self) -> torch.Tensor | None:

@@ -80,6 +80,31 @@ def test_edges_with_lens_distortion_follow_projected_contour():
         assert np.abs(d).max() < 1.0
 
 
+@pytest.mark.parametrize("end_y, capped", [(0.0, "a"), (700.0, "a"), (-900.0, "a"), (-700.0, "b"), (900.0, "b")],
+                         ids=["edge-on", "from-above", "from-below", "top-from-below", "top-from-above"])
+def test_cap_arc_lies_on_the_rendered_silhouette(end_y, capped):
+    import dataclasses
+
+    rig = StereoRig.paper_default()
+    radii = (60.0, 45.0, 50.0, 40.0)
+    sampler = SilhouetteEdges([dataclasses.replace(cone(*radii), caps=(capped,))], [0], SUBJECT, rig)
+    assert sampler.caps_sampled == [("cone", capped)]
+    # axis up the image (link z -> world -y), end A at height end_y (y down; cameras at y = 0)
+    T = pose((math.pi / 2, 0.0, 0.0), (30.0, end_y, 2500.0))
+    edges = sampler(T[None, None])
+    cap = sampler.line_of_point >= 2  # the rim's outer arc: two lines through its outer point
+    assert int(cap.sum()) >= 20
+    surface = dense_surface(T, *radii)
+    for c in range(2):
+        uv = edges.uv[0, c][cap].numpy()
+        d = silhouette_distance(rig, c, surface, uv)
+        # two chords through the outer point stand for the half ellipse: 0.41 r2 sin(elevation) off
+        # at most (~0.9 px here); the chord alone would be r2 sin(elevation) off (~2 px)
+        tol = 1.0 if end_y == 0 else 1.5
+        assert np.abs(d).max() < tol, f"camera {c}: cap points {np.abs(d).max():.2f} px off the silhouette"
+        assert np.ptp(uv[:, 0]) > 10  # across the end
+
+
 def test_spacing_and_static_shapes():
     model = BodyModel()
     rig = StereoRig.paper_default()
@@ -90,12 +115,14 @@ def test_spacing_and_static_shapes():
     e = sampler(model.forward(q).link_poses, with_normals=True)
     assert e.uv.shape == (3, 2, sampler.num_points, 2) and e.valid.shape == (3, 2, sampler.num_points)
     assert e.part_index.shape == (sampler.num_points,)
+    assert sampler.caps_sampled == [("torso", "a")]  # the shirt's hem
     start = 0
-    for n in sampler.points_per_part:
+    for n in sampler.points_per_line:  # contour lines, then the hem's chord
         line = e.uv[1, 0, start:start + n]
         step = torch.linalg.norm(line[1:] - line[:-1], dim=-1)
         assert step.max() <= 1.05
-        start += 2 * n
+        start += n
+    assert start == sampler.num_points
     assert torch.allclose(torch.linalg.norm(e.normal, dim=-1), torch.ones(3, 2, sampler.num_points), atol=1e-5)
 
 

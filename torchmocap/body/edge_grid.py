@@ -11,10 +11,11 @@ only to read the spread gradient map. ``EdgeGrid`` computes the same points as
 - in ``grid_sample``'s layout ``[C, P_g, N, 2]`` (one batch entry per camera, a P_g x N
   "image" of points), written by one batched GEMM per *group* of parts. A part's points depend
   only on its own 2 x K knots, so instead of one dense ``[P, K * lines]`` weight matrix (96%
-  zeros) the parts of similar length share a ``[parts, rows, 2 K + 1]`` block GEMM, their
-  shorter lines padded to the group's longest with rows that pick a constant "far" knot
-  outside the image (read 0, never counted). For the upper body: the torso, and the four arm
-  parts (39-44 points a line, 4% padding): ~5x fewer GEMM flops than the dense matrix.
+  zeros) the parts with the same number of lines and similar lengths share a
+  ``[parts, rows, L K + 1]`` block GEMM, their shorter point lists padded to the group's longest
+  with rows that pick a constant "far" knot outside the image (read 0, never counted). For the
+  upper body: the torso (two contour lines and the hem), and the four arm parts (39-44 points a
+  line, 4% padding): ~5x fewer GEMM flops than the dense matrix.
 
 Lines with an end behind a camera are moved far outside the image as well. It computes no
 gradients (in-place, fused ops); the reference path ``SilhouetteEdges`` + ``cues.sample_map`` is
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .edges import SilhouetteEdges
+from .edges import CORNERS_PER_PART, SilhouetteEdges
 
 __all__ = ["EdgeGrid", "GridPoints", "group_parts"]
 
@@ -54,16 +55,21 @@ class GridPoints:
     num_points: int
 
 
-def group_parts(counts: list[int], max_padding: float = 0.2) -> list[tuple[int, int]]:
-    """Runs ``(start, stop)`` of consecutive parts whose point counts are within ``max_padding``
-    (as a fraction) of the run's largest, so that padding them to it wastes little.
+def group_parts(counts: list[int], lines: list[int] | None = None, max_padding: float = 0.2) -> list[tuple[int, int]]:
+    """Runs ``(start, stop)`` of consecutive parts with the same number of lines whose point
+    counts are within ``max_padding`` (as a fraction) of the run's largest, so that padding them
+    to it wastes little.
 
-    >>> group_parts([70, 44, 39, 44, 39])
+    >>> group_parts([140, 88, 78, 88, 78])
     [(0, 1), (1, 5)]
+    >>> group_parts([88, 88, 88], lines=[3, 2, 2])
+    [(0, 1), (1, 3)]
     """
+    lines = lines or [2] * len(counts)
     runs, start = [], 0
     for i in range(1, len(counts) + 1):
-        if i == len(counts) or not (1 - max_padding) * max(counts[start:i + 1]) <= min(counts[start:i + 1]):
+        if i == len(counts) or lines[i] != lines[start] or \
+                not (1 - max_padding) * max(counts[start:i + 1]) <= min(counts[start:i + 1]):
             runs.append((start, i))
             start = i
     return runs
@@ -101,7 +107,7 @@ class EdgeGrid(torch.nn.Module):
         K, size = edges.K, edges.image_size
         scale = torch.stack((2 * K[:, 0, 0] / size[:, 0], 2 * K[:, 1, 1] / size[:, 1]), -1)  # [C, 2]
         offset = torch.stack(((2 * K[:, 0, 2] + 1) / size[:, 0] - 1, (2 * K[:, 1, 2] + 1) / size[:, 1] - 1), -1)
-        as_c = lambda v: v[:, None, None, None, None].contiguous()  # noqa: E731  [C] -> [C, 1, 1, 1, 1]
+        as_c = lambda v: v[:, None, None, None].contiguous()  # noqa: E731  [C] -> [C, 1, 1, 1]
         self.register_buffer("sx", as_c(scale[:, 0]))
         self.register_buffer("sy", as_c(scale[:, 1]))
         self.register_buffer("ox", as_c(offset[:, 0]))
@@ -118,31 +124,46 @@ class EdgeGrid(torch.nn.Module):
         self.min_depth_mm = edges.min_depth_mm
         self.knots = K_ = edges.knots
         self.num_points = edges.num_points
-        # Per group of parts: weights [parts, 2 n_max, 2 K + 1] taken from the sampler's dense
-        # weights (part p's rows: its two lines' knots; columns: its 2 n_p points), padding rows
-        # on the far knot (index 2 K); and, for tests, the sampler's index of every row (-1: pad).
-        counts = edges.points_per_part
-        first = [2 * sum(counts[:p]) for p in range(len(counts))]  # first point of each part (2 lines)
-        self.groups = group_parts(counts)
+        # The lines' corners (SilhouetteEdges.line_corners, corner = 6 part + (0 A+o, 1 A-o,
+        # 2 B+o, 3 B-o, 4 R_A, 5 R_B)) in this module's corner layout: 6 part + (2 side + end
+        # for the contour corners, 4 + end for the rims' outer points).
+        remap = torch.tensor([0, 2, 1, 3, 4, 5], device=edges.line_corners.device)
+        corners, P6 = edges.line_corners, CORNERS_PER_PART
+        self.register_buffer("line_corners", (P6 * (corners // P6) + remap[corners % P6]).reshape(-1))
+        self.register_buffer("end_sign", torch.tensor([1.0, -1.0])[:, None])  # [end, 1]: A +, B -
+        self.num_lines = corners.shape[0]
+        # Per group of parts: weights [parts, rows, L K + 1] from the sampler's dense weights
+        # (part p's rows: the points of its L lines; columns: those lines' knots, then the far
+        # knot for padding rows), the GEMM's knot rows into [(lines + 1) K] (the last line: far),
+        # and, for tests, the sampler's index of every row (-1: padding).
+        line_part, points_of_line, dense = edges.line_part, edges.line_of_point.cpu(), edges.weights.cpu()
+        totals = list(edges.points_per_part)  # points of each part, all its lines
+        lines_of_part = [[ln for ln, p in enumerate(line_part) if p == part] for part in range(len(totals))]
+        self.groups = group_parts(totals, [len(ls) for ls in lines_of_part])
         self.group_point_index = []
+        far_row = self.num_lines * K_
         for g, (lo, hi) in enumerate(self.groups):
-            n_max = max(counts[lo:hi])
-            w = torch.zeros(hi - lo, 2 * n_max, 2 * K_ + 1)
-            index = torch.full((hi - lo, 2 * n_max), -1, dtype=torch.long)
-            for j, p in enumerate(range(lo, hi)):  # construction only
-                n = counts[p]
-                block = edges.weights[2 * K_ * p:2 * K_ * (p + 1), first[p]:first[p] + 2 * n].T  # [2 n, 2 K]
-                for side in range(2):
-                    rows = slice(side * n_max, side * n_max + n)
-                    w[j, rows, :2 * K_] = block[side * n:(side + 1) * n]
-                    w[j, side * n_max + n:(side + 1) * n_max, 2 * K_] = 1.0
-                    index[j, rows] = torch.arange(first[p] + side * n, first[p] + (side + 1) * n)
+            L, rows = len(lines_of_part[lo]), max(totals[lo:hi])
+            w = torch.zeros(hi - lo, rows, L * K_ + 1)
+            index = torch.full((hi - lo, rows), -1, dtype=torch.long)
+            knot_rows = []
+            for j, part in enumerate(range(lo, hi)):  # construction only
+                row = 0
+                for t, line in enumerate(lines_of_part[part]):
+                    pts = torch.nonzero(points_of_line == line)[:, 0]
+                    w[j, row:row + len(pts), t * K_:(t + 1) * K_] = dense[K_ * line:K_ * (line + 1), pts].T
+                    index[j, row:row + len(pts)] = pts
+                    row += len(pts)
+                    knot_rows += list(range(K_ * line, K_ * (line + 1)))
+                w[j, row:, L * K_] = 1.0
+                knot_rows.append(far_row)
             self.register_buffer(f"group_weights_{g}", w.to(edges.weights.device))
+            self.register_buffer(f"group_knots_{g}", torch.tensor(knot_rows, device=edges.weights.device))
             self.group_point_index.append(index.reshape(-1))
 
     def _distort_to_grid(self, x: torch.Tensor, y: torch.Tensor, out: torch.Tensor) -> None:
-        """Normalised undistorted ``x, y [C, Pr, side, K, N]`` -> grid coordinates written into
-        ``out [C, Pr, side, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
+        """Normalised undistorted ``x, y [C, lines, K, N]`` -> grid coordinates written into
+        ``out [C, lines, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
         if not self.has_distortion:
             torch.addcmul(self.ox, x, self.sx, out=out[..., 0])
             torch.addcmul(self.oy, y, self.sy, out=out[..., 1])
@@ -178,29 +199,38 @@ class EdgeGrid(torch.nn.Module):
         norm = torch.rsqrt(torch.addcmul(sin_t * sin_t, cos_t, cos_t).clamp_(min=1e-24))
         a1, a2 = (self.r1 * norm).mul_(cos_t), (self.r2 * norm).mul_(sin_t)
         offset = a1[:, :, :, None] * e1 + a2[:, :, :, None] * e2  # [C, Pr, end, 3, N]
-        # line ends [C, Pr, side, end, 3, N]: (A + oa -> B + ob), (A - oa -> B - ob)
-        X = torch.addcmul(ends[None, :, None], self.side_sign, offset[:, :, None])
+        # the rims' outer points, as SilhouetteEdges.contour_endpoints: a quarter turn on from
+        # the contour point, (-r1 sin t, r2 cos t), on the near side for A and the far side for
+        # B when the camera is on B's side of that end's rim plane (and the other way round)
+        b1, b2 = (self.r1 * norm).mul_(sin_t).neg_(), (self.r2 * norm).mul_(cos_t)
+        to_camera = self.centers[:, :, None] - ends[None]  # [C, Pr, end, 3, N]
+        u = (ends[:, 1] - ends[:, 0])[None, :, None]  # [1, Pr, 1, 3, N]
+        flip = (to_camera * u).sum(3).sign_().mul_(self.end_sign)  # [C, Pr, end, N]
+        rim = ends[None] + (b1 * flip)[:, :, :, None] * e1 + (b2 * flip)[:, :, :, None] * e2  # [C, Pr, end, 3, N]
+        # corners [C, Pr, 6, 3, N]: A + oa, B + ob (side 0), A - oa, B - ob (side 1), R_A, R_B
+        X = torch.cat((torch.addcmul(ends[None, :, None], self.side_sign, offset[:, :, None]).flatten(2, 3), rim), 2)
         C, Pr = X.shape[:2]
-        lines = 2 * Pr
-        Xc = (self.R_cam * X.view(C, 2 * lines, 1, 3, N)).sum(3) + self.t_cam  # [C, 2 lines, 3, N]
+        Xc = (self.R_cam * X.view(C, CORNERS_PER_PART * Pr, 1, 3, N)).sum(3) + self.t_cam  # [C, 6 Pr, 3, N]
         z = Xc[:, :, 2:]
-        xy = (Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
+        xy = Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)  # [C, 6 Pr, 2, N]
+        lines = self.num_lines
+        xy = xy.index_select(1, self.line_corners).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
+        behind = (z[:, :, 0] <= self.min_depth_mm).index_select(1, self.line_corners).view(C, lines, 2, N).any(2)
         knots = torch.lerp(xy[:, :, :1], xy[:, :, 1:], self.knot_tau)  # [C, lines, K, 2, N]
         K = self.knots
-        # the GEMMs' input: per part its 2 K knots and the far knot, [C, Pr, 2 K + 1, N, 2]
-        knots_grid = knots.new_empty(C, Pr, 2 * K + 1, N, 2)
-        knots_grid[:, :, 2 * K, :, 0] = FAR
-        knots_grid[:, :, 2 * K, :, 1] = 0.0
-        real = knots_grid[:, :, :2 * K].view(C, Pr, 2, K, N, 2)
-        knots = knots.view(C, Pr, 2, K, 2, N)
-        self._distort_to_grid(knots[..., 0, :], knots[..., 1, :], real)
-        behind = (z[:, :, 0] <= self.min_depth_mm).view(C, Pr, 2, 1, 2, N).any(4)  # [C, Pr, side, 1, N]
-        real[..., 0].masked_fill_(behind, FAR)
+        # the GEMMs' knots, [C, lines + 1, K, N, 2]; the last line is the far knot of padding rows
+        knots_grid = knots.new_empty(C, lines + 1, K, N, 2)
+        knots_grid[:, lines, :, :, 0] = FAR
+        knots_grid[:, lines, :, :, 1] = 0.0
+        real = knots_grid[:, :lines]
+        self._distort_to_grid(knots[:, :, :, 0], knots[:, :, :, 1], real)
+        real[..., 0].masked_fill_(behind[:, :, None], FAR)
+        flat = knots_grid.view(C, (lines + 1) * K, 2 * N)
         grids = []
-        for g, (lo, hi) in enumerate(self.groups):  # a loop over the (two) groups of parts
-            w = getattr(self, f"group_weights_{g}")  # [parts, rows, 2 K + 1]
-            out = w @ knots_grid[:, lo:hi].reshape(C, hi - lo, 2 * K + 1, 2 * N)  # [C, parts, rows, 2 N]
-            grids.append(out.view(C, -1, N, 2))
+        for g in range(len(self.groups)):  # a loop over the (two) groups of parts
+            w = getattr(self, f"group_weights_{g}")  # [parts, rows, L K + 1]
+            rows = flat.index_select(1, getattr(self, f"group_knots_{g}")).view(C, w.shape[0], w.shape[2], 2 * N)
+            grids.append((w @ rows).view(C, -1, N, 2))  # [C, parts * rows, N, 2]
         # a margin of 1e-5 (~1e-3 px) for the GEMM's rounding
         inside = real.abs().amax() <= 1.0 - 1e-5
         return GridPoints(grids, inside, self.num_points)

@@ -5,9 +5,13 @@ and radii (r1, r2), the contour generator seen from camera centre O is where the
 normal is perpendicular to the view vector w = O - M (M the axis midpoint). On the ellipse
 p(t) = r1 cos t e1 + r2 sin t e2 the normal is ∝ (cos t / r1) e1 + (sin t / r2) e2, so
 (cos t, sin t) ∝ ±(w·e2 / r2, -w·e1 / r1). For round cones this is DESIGN's
-n = normalise((B - A) x (M - O)). The two contour lines A ± offset_A -> B ± offset_B are
-sampled in *undistorted normalised* coordinates (where a 3D line stays a line) by one matrix
-product with a fixed weight matrix, then distorted and mapped to pixels.
+n = normalise((B - A) x (M - O)). The two contour lines A ± offset_A -> B ± offset_B, and for
+a part with a cap (``Primitive.caps``: a garment boundary across an end, the shirt's hem) the
+chord A + offset_A -> A - offset_A across that end, are sampled in *undistorted normalised*
+coordinates (where a 3D line stays a line) by one matrix product with a fixed weight matrix,
+then distorted and mapped to pixels. The chord is where the end's rim projects when seen
+edge-on; seen from above or below, the rim's outer arc bulges past it by up to
+r_depth x sin(elevation) (~3 px for a hem 0.5 m below the cameras at 2.5 m).
 """
 
 from __future__ import annotations
@@ -21,7 +25,10 @@ from ..camera import StereoRig
 from .skeleton import Primitive
 from .subject import SubjectMeasurements
 
-__all__ = ["EdgeSamples", "SilhouetteEdges"]
+__all__ = ["CORNERS_PER_PART", "EdgeSamples", "SilhouetteEdges"]
+
+CORNERS_PER_PART = 6
+"""Line end points of a part: A +- o_A, B +- o_B (contour), and the outer rim points R_A, R_B."""
 
 
 def _distort_xy(x: torch.Tensor, y: torch.Tensor, dist_8c: torch.Tensor):
@@ -93,9 +100,31 @@ class SilhouetteEdges(torch.nn.Module):
         self.register_buffer("link_index", torch.tensor(link_index))
 
         focal = max(float(rig.left.K[0, 0]), float(rig.right.K[0, 0]), float(rig.left.K[1, 1]), float(rig.right.K[1, 1]))
-        # 10% headroom: a contour line is a little longer than the axis when the cone tapers or tilts
-        lengths = 1.1 * torch.linalg.norm(b - a, dim=-1)
-        counts = [max(2, math.ceil(float(length) * focal / min_distance_mm / spacing_px) + 1) for length in lengths]
+        # Lines, as (part, from corner, to corner). Corners of a part (CORNERS_PER_PART): 0 = A + o_A,
+        # 1 = A - o_A, 2 = B + o_B, 3 = B - o_B (o: the contour offset), 4 = R_A, 5 = R_B (the
+        # outer point of each end's rim, see contour_endpoints). Every part has its two contour
+        # lines (0 -> 2, 1 -> 3: lines 2 p and 2 p + 1); a part with a cap (a garment boundary
+        # across an end, e.g. the shirt's hem) adds the rim's outer arc at that end as two lines
+        # through R, after all contour lines (0 -> 4 -> 1 at A, 2 -> 5 -> 3 at B).
+        lines = [(part, side, 2 + side) for part in range(len(primitives)) for side in range(2)]
+        self.caps_sampled = []
+        for part, prim in enumerate(primitives):
+            for end in prim.caps:
+                if end not in ("a", "b"):
+                    raise ValueError(f"primitive '{prim.name}': caps must name the ends 'a' or 'b', got {end!r}")
+                plus, minus, rim = (0, 1, 4) if end == "a" else (2, 3, 5)
+                lines += [(part, plus, rim), (part, rim, minus)]
+                self.caps_sampled.append((prim.name, end))
+        self.line_part = [ln[0] for ln in lines]
+        P6 = CORNERS_PER_PART
+        self.register_buffer("line_corners", torch.tensor([[P6 * ln[0] + ln[1], P6 * ln[0] + ln[2]] for ln in lines]))
+        # 10% headroom: a contour line is a little longer than the axis when the cone tapers or
+        # tilts; a rim line (contour point -> outer point) is at most sqrt(r1^2 + r2^2)
+        axis_mm = 1.1 * torch.linalg.norm(b - a, dim=-1)
+        rim_mm = lambda part, corner: 1.1 * float(torch.linalg.norm(  # noqa: E731
+            (self.radii_a if corner in (0, 1, 4) else self.radii_b)[part]))
+        line_mm = [float(axis_mm[part]) if to == 2 + fr else rim_mm(part, fr) for part, fr, to in lines]
+        counts = [max(2, math.ceil(length * focal / min_distance_mm / spacing_px) + 1) for length in line_mm]
         cams = rig.cameras
         self.has_distortion = any(bool((c.dist != 0).any()) for c in cams)
         # Each contour line is a line in undistorted normalised coordinates. Without distortion
@@ -104,28 +133,28 @@ class SilhouetteEdges(torch.nn.Module):
         # (4 segments: the bending of a ~100 px line by mild distortion is far below a pixel).
         self.knots = 5 if self.has_distortion else 2
         knot_tau = torch.linspace(0.0, 1.0, self.knots)
-        # Two contour lines per part; line l = 2 * part + side. The weight matrix maps the knots
-        # stacked line-major [line 0 knot 0, line 0 knot 1, ..., line 1 knot 0, ...] to points.
+        # The weight matrix maps the knots stacked line-major [line 0 knot 0, line 0 knot 1, ...,
+        # line 1 knot 0, ...] to points.
         cols, line_of_point, part_of_point = [], [], []
-        num_lines = 2 * len(primitives)
+        num_lines = len(lines)
         K = self.knots
-        for part, n in enumerate(counts):
+        for line, n in enumerate(counts):
             tau = torch.linspace(0.0, 1.0, n) * (K - 1)
             seg = tau.floor().clamp(max=K - 2).long()
             frac = tau - seg
-            for side in range(2):
-                line = 2 * part + side
-                w = torch.zeros(K * num_lines, n)
-                w[K * line + seg, torch.arange(n)] = 1 - frac
-                w[K * line + seg + 1, torch.arange(n)] += frac
-                cols.append(w)
-                line_of_point += [line] * n
-                part_of_point += [part] * n
+            w = torch.zeros(K * num_lines, n)
+            w[K * line + seg, torch.arange(n)] = 1 - frac
+            w[K * line + seg + 1, torch.arange(n)] += frac
+            cols.append(w)
+            line_of_point += [line] * n
+            part_of_point += [self.line_part[line]] * n
         self.register_buffer("knot_tau", knot_tau)
         self.register_buffer("weights", torch.cat(cols, dim=1))  # [knots * lines, P]
         self.register_buffer("line_of_point", torch.tensor(line_of_point))
         self.register_buffer("part_index", torch.tensor(part_of_point))
-        self.points_per_part = counts
+        self.points_per_line = counts
+        self.points_per_part = [sum(n for n, p in zip(counts, self.line_part) if p == part)
+                                for part in range(len(primitives))]
         self.num_points = int(self.weights.shape[1])
 
         self.register_buffer("R_cam", torch.stack([c.R_cam_world for c in cams]).float())  # [C, 3, 3]
@@ -139,7 +168,8 @@ class SilhouetteEdges(torch.nn.Module):
         self.min_depth_mm = 10.0
 
     def contour_endpoints(self, link_poses: torch.Tensor) -> torch.Tensor:
-        """``link_poses [N, L, 4, 4]`` -> contour end points in world ``[N, C, lines, 2, 3]``."""
+        """``link_poses [N, L, 4, 4]`` -> the lines' end points in world ``[N, C, lines, 2, 3]``
+        (contour lines, then cap chords)."""
         R = link_poses[:, self.link_index, :3, :3]  # [N, Pr, 3, 3]
         t = link_poses[:, self.link_index, :3, 3]
         # R @ v for tiny 3-vectors: elementwise products beat batched 3x3 matmuls on the CPU
@@ -160,11 +190,25 @@ class SilhouetteEdges(torch.nn.Module):
             return (r1 * cs[..., 0])[..., None] * e1[:, None] + (r2 * cs[..., 1])[..., None] * e2[:, None]
 
         oa, ob = offset(self.radii_a), offset(self.radii_b)
+        # The rims' outer points: the rim point a quarter turn from the contour point, on the
+        # camera's side (t + 90 deg: (-r1 sin t, r2 cos t), whose dot with w is > 0), flipped to
+        # the far side where that half of the rim projects inside the part: with the camera on
+        # the B side of A's rim plane, A's near half is the outer one (a hem seen from above);
+        # with the camera on the B side of B's rim plane, B's far half.
+        def rim(radii):  # [Pr, 2] -> [N, C, Pr, 3]
+            r1, r2 = radii[:, 0], radii[:, 1]
+            cs = torch.stack((w2 / r2, -w1 / r1), dim=-1)
+            cs = cs / torch.linalg.norm(cs, dim=-1, keepdim=True).clamp(min=1e-12)
+            return (-r1 * cs[..., 1])[..., None] * e1[:, None] + (r2 * cs[..., 0])[..., None] * e2[:, None]
+
+        u = (B - A)[:, None]  # [N, 1, Pr, 3]
+        side_a = (u * (self.centers[:, None, :] - A[:, None])).sum(-1, keepdim=True).sign()  # [N, C, Pr, 1]
+        side_b = (u * (self.centers[:, None, :] - B[:, None])).sum(-1, keepdim=True).sign()
         A, B = A[:, None], B[:, None]
-        # lines: (A + oa -> B + ob), (A - oa -> B - ob) for every part
-        ends = torch.stack((torch.stack((A + oa, B + ob), dim=-2), torch.stack((A - oa, B - ob), dim=-2)), dim=-3)
-        N, C = ends.shape[:2]
-        return ends.reshape(N, C, -1, 2, 3)
+        corners = torch.stack((A + oa, A - oa, B + ob, B - ob, A + side_a * rim(self.radii_a),
+                               B - side_b * rim(self.radii_b)), dim=-2)  # [N, C, Pr, 6, 3]
+        N, C = corners.shape[:2]
+        return corners.reshape(N, C, -1, 3)[:, :, self.line_corners]  # [N, C, lines, 2, 3]
 
     def forward(self, link_poses: torch.Tensor, with_normals: bool = False) -> EdgeSamples:
         """``link_poses [N, L, 4, 4]`` (T_world_link) -> ``EdgeSamples`` with P = ``num_points``.

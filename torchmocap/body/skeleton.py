@@ -83,6 +83,9 @@ class Primitive:
     garment: str
     kind: str = "cone"
     """``cone`` (a to b) or ``sphere`` (centre a, radius radii_a[0]; b unused)."""
+    caps: tuple[str, ...] = ()
+    """Ends ("a", "b") where the garment ends across the part (the shirt's hem): their chords
+    are sampled as silhouette edges too."""
 
 
 @dataclass(frozen=True)
@@ -170,9 +173,12 @@ def _leg_keypoints(side: str) -> tuple[Keypoint, ...]:
 
 _ORIGIN: Offset = lambda s: (0.0, 0.0, 0.0)  # noqa: E731
 
-_TORSO = Primitive("torso", "pelvis", _ORIGIN, lambda s: (0.0, 0.0, s.torso_length),
+# the torso's shirt reaches from its hem, a little below the pelvis joint, to the shoulders;
+# the hem is a silhouette edge across the torso (a cap)
+_TORSO = Primitive("torso", "pelvis", lambda s: (0.0, 0.0, -s.shirt_hem_below_pelvis),
+                   lambda s: (0.0, 0.0, s.torso_length),
                    lambda s: (s.torso_radius, s.torso_depth_radius),
-                   lambda s: (s.torso_radius, s.torso_depth_radius), (0, 1, 0), "shirt")
+                   lambda s: (s.torso_radius, s.torso_depth_radius), (0, 1, 0), "shirt", caps=("a",))
 _HEAD = Primitive("head", "head", lambda s: (0.0, 0.0, s.neck_to_head), lambda s: (0.0, 0.0, s.neck_to_head),
                   lambda s: (s.head_radius,) * 2, lambda s: (s.head_radius,) * 2, (0, 1, 0), "skin", "sphere")
 

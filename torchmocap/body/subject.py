@@ -36,6 +36,8 @@ class SubjectMeasurements:
     """Half width of the torso (left-right)."""
     torso_depth_radius: float = 105.0
     """Half depth of the torso (front-back); the torso is an elliptic cylinder."""
+    shirt_hem_below_pelvis: float = 30.0
+    """How far the shirt reaches below the pelvis joint (its hem is an edge the tracker uses)."""
     upper_arm_radius: float = 50.0
     forearm_radius: float = 40.0
     hand_radius: float = 45.0

@@ -15,6 +15,7 @@ from .edge import (
     sample_grid,
     sample_map,
 )
+from .edge_grid import EdgeSums, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
 from .fusion import CueInputs, Likelihood, evaluate_log_likelihood, fuse, log_p_eq4, log_p_eq10
 from .region import log_p_region, region_samples
 
@@ -22,6 +23,7 @@ __all__ = [
     "CueConfig",
     "CueInputs",
     "EDGE_TERMS",
+    "EdgeSums",
     "KNOWN_TERMS",
     "LIKELIHOOD_ALIASES",
     "Likelihood",
@@ -30,14 +32,17 @@ __all__ = [
     "log_p_distance",
     "log_p_distance_missing",
     "log_p_edge_sad",
+    "log_p_edge_sad_grid",
     "log_p_edge_search",
     "log_p_edge_ssd",
+    "log_p_edge_ssd_grid",
     "log_p_eq4",
     "log_p_eq10",
     "log_p_region",
     "masked_mean",
     "parse_likelihood",
     "pixels_to_grid",
+    "read_edge_sums",
     "region_samples",
     "sample_grid",
     "sample_map",
