@@ -96,7 +96,7 @@ class EdgeGrid(torch.nn.Module):
         # a, b, e1, e2 of every primitive, rotated together: [Pr, 4, 3]
         self.register_buffer("vectors", torch.stack((edges.a, edges.b, edges.e1, edges.e2), 1))
         radii = torch.stack((edges.radii_a, edges.radii_b), 1)  # [Pr, end, (r1, r2)]
-        self.register_buffer("r1", radii[None, :, :, 0, None])  # [1, Pr, 2, 1]
+        self.register_buffer("r1", radii[None, :, :, 0, None])  # [1, Pr, end, 1]
         self.register_buffer("r2", radii[None, :, :, 1, None])
         self.register_buffer("side_sign", torch.tensor([1.0, -1.0])[:, None, None, None])  # [side, 1, 1, 1]
         self.register_buffer("centers", edges.centers[:, None, :, None])  # [C, 1, 3, 1]
@@ -125,12 +125,19 @@ class EdgeGrid(torch.nn.Module):
         self.knots = K_ = edges.knots
         self.num_points = edges.num_points
         # The lines' corners (SilhouetteEdges.line_corners, corner = 6 part + (0 A+o, 1 A-o,
-        # 2 B+o, 3 B-o, 4 R_A, 5 R_B)) in this module's corner layout: 6 part + (2 side + end
-        # for the contour corners, 4 + end for the rims' outer points).
-        remap = torch.tensor([0, 2, 1, 3, 4, 5], device=edges.line_corners.device)
-        corners, P6 = edges.line_corners, CORNERS_PER_PART
-        self.register_buffer("line_corners", (P6 * (corners // P6) + remap[corners % P6]).reshape(-1))
-        self.register_buffer("end_sign", torch.tensor([1.0, -1.0])[:, None])  # [end, 1]: A +, B -
+        # 2 B+o, 3 B-o, 4 R_A, 5 R_B)) in this module's corner layout: 4 part + 2 side + end for
+        # the contour corners, then 4 Pr + j for the outer rim point of the j-th capped end.
+        Pr, P6 = len(edges.part_names), CORNERS_PER_PART
+        corners = edges.line_corners.cpu()
+        capped = sorted({(int(c) // P6, int(c) % P6 - 4) for c in corners.reshape(-1) if int(c) % P6 >= 4})
+        contour = [0, 2, 1, 3]
+        local = [4 * (c // P6) + contour[c % P6] if c % P6 < 4 else 4 * Pr + capped.index((c // P6, c % P6 - 4))
+                 for c in corners.reshape(-1).tolist()]
+        device = edges.line_corners.device
+        self.register_buffer("line_corners", torch.tensor(local, device=device))
+        self.register_buffer("cap_end", torch.tensor([2 * p + e for p, e in capped], dtype=torch.long, device=device))
+        self.register_buffer("cap_part", torch.tensor([p for p, _ in capped], dtype=torch.long, device=device))
+        self.register_buffer("cap_sign", torch.tensor([1.0 - 2.0 * e for _, e in capped], device=device)[:, None])
         self.num_lines = corners.shape[0]
         # Per group of parts: weights [parts, rows, L K + 1] from the sampler's dense weights
         # (part p's rows: the points of its L lines; columns: those lines' knots, then the far
@@ -199,20 +206,26 @@ class EdgeGrid(torch.nn.Module):
         norm = torch.rsqrt(torch.addcmul(sin_t * sin_t, cos_t, cos_t).clamp_(min=1e-24))
         a1, a2 = (self.r1 * norm).mul_(cos_t), (self.r2 * norm).mul_(sin_t)
         offset = a1[:, :, :, None] * e1 + a2[:, :, :, None] * e2  # [C, Pr, end, 3, N]
-        # the rims' outer points, as SilhouetteEdges.contour_endpoints: a quarter turn on from
-        # the contour point, (-r1 sin t, r2 cos t), on the near side for A and the far side for
-        # B when the camera is on B's side of that end's rim plane (and the other way round)
-        b1, b2 = (self.r1 * norm).mul_(sin_t).neg_(), (self.r2 * norm).mul_(cos_t)
-        to_camera = self.centers[:, :, None] - ends[None]  # [C, Pr, end, 3, N]
-        u = (ends[:, 1] - ends[:, 0])[None, :, None]  # [1, Pr, 1, 3, N]
-        flip = (to_camera * u).sum(3).sign_().mul_(self.end_sign)  # [C, Pr, end, N]
-        rim = ends[None] + (b1 * flip)[:, :, :, None] * e1 + (b2 * flip)[:, :, :, None] * e2  # [C, Pr, end, 3, N]
-        # corners [C, Pr, 6, 3, N]: A + oa, B + ob (side 0), A - oa, B - ob (side 1), R_A, R_B
-        X = torch.cat((torch.addcmul(ends[None, :, None], self.side_sign, offset[:, :, None]).flatten(2, 3), rim), 2)
-        C, Pr = X.shape[:2]
-        Xc = (self.R_cam * X.view(C, CORNERS_PER_PART * Pr, 1, 3, N)).sum(3) + self.t_cam  # [C, 6 Pr, 3, N]
+        # corners [C, 4 Pr, 3, N]: A + oa, B + ob (side 0), A - oa, B - ob (side 1) per part
+        X = torch.addcmul(ends[None, :, None], self.side_sign, offset[:, :, None]).flatten(1, 3)
+        C, Pr = X.shape[0], ends.shape[0]
+        if self.cap_end.numel():
+            # the capped ends' outer rim points, as SilhouetteEdges.contour_endpoints: a quarter
+            # turn on from the contour point, (-r1 sin t, r2 cos t), on the near side for A and
+            # the far side for B when the camera is on B's side of that end's rim plane
+            pick = lambda t: t.flatten(1, 2)[:, self.cap_end]  # noqa: E731  [C, Pr, end, N] -> [C, caps, N]
+            r1, r2 = self.r1.flatten(1, 2)[:, self.cap_end], self.r2.flatten(1, 2)[:, self.cap_end]
+            n_c = pick(norm)
+            b1, b2 = (r1 * n_c).mul_(pick(sin_t)).neg_(), (r2 * n_c).mul_(pick(cos_t))
+            end_points = ends.flatten(0, 1)[self.cap_end]  # [caps, 3, N]
+            u = (ends[:, 1] - ends[:, 0])[self.cap_part]  # [caps, 3, N]
+            flip = ((self.centers - end_points[None]) * u).sum(2).sign_().mul_(self.cap_sign)  # [C, caps, N]
+            e1c, e2c = e1[self.cap_part, 0], e2[self.cap_part, 0]  # [caps, 3, N]
+            rim = end_points + (b1 * flip)[:, :, None] * e1c + (b2 * flip)[:, :, None] * e2c  # [C, caps, 3, N]
+            X = torch.cat((X, rim), 1)
+        Xc = (self.R_cam * X[:, :, None]).sum(3) + self.t_cam  # [C, corners, 3, N]
         z = Xc[:, :, 2:]
-        xy = Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)  # [C, 6 Pr, 2, N]
+        xy = Xc[:, :, :2] / z.clamp(min=self.min_depth_mm)  # [C, corners, 2, N]
         lines = self.num_lines
         xy = xy.index_select(1, self.line_corners).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
         behind = (z[:, :, 0] <= self.min_depth_mm).index_select(1, self.line_corners).view(C, lines, 2, N).any(2)
