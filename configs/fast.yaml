@@ -1,6 +1,8 @@
 # The paper preset for speed: edge points 2 px apart at the closest expected distance (1.5 m;
-# ~1.2 px at 2.5 m) instead of 1 px, and the OpenCV image line (uint8, same maps as kornia's
-# to within the tests' tolerance). See scripts/benchmark.py for the timings.
+# ~1.2 px at 2.5 m) instead of 1 px, the OpenCV image line (uint8, same maps as kornia's
+# to within the tests' tolerance), and the fast path's FK and edge points through
+# torch.compile (~16 s once per run; needs a C++ compiler, else it warns and runs eagerly).
+# See scripts/benchmark.py for the timings.
 body:
   kind: upper17
   edge_spacing_px: 2.0
@@ -80,3 +82,4 @@ tracker:
   partitioned: false
   chunk_particles: 500
   fast_chunk_particles: 1000
+  compile: true

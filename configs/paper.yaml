@@ -80,3 +80,4 @@ tracker:
   partitioned: false
   chunk_particles: 500
   fast_chunk_particles: 1000
+  compile: false

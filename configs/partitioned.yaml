@@ -78,3 +78,4 @@ tracker:
   partitioned: true
   chunk_particles: 500
   fast_chunk_particles: 1000
+  compile: false

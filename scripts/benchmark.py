@@ -14,7 +14,9 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   both cameras (and the FK alone, the link poses);
 - N likelihood evaluations on those edges: map sampling and cue maths (the configured cues,
   Eq. 10 by default) plus the upright prior;
-- one filter step: resample, propagate, FK, projection, likelihood, estimate; and the same step
+- one filter step: resample, propagate, FK, projection, likelihood, estimate (with
+  ``tracker.compile``, as fast.yaml sets, the FK and edge points compiled: the first call's
+  time, compile included, is printed); and the same step
   through the reference path (``cue_inputs`` + ``Likelihood``: ``[N, L, 4, 4]`` poses,
   ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
 
@@ -131,7 +133,8 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
     line_k, line_cv = ImageLine(imaging, backend="kornia"), ImageLine(imaging, backend="opencv")
     dev = tracker.device
     out: dict = {"device": device, "threads": threads, "particles": n, "fk": cfg.body.fk,
-                 "likelihood": cfg.cues.likelihood, "backend": imaging.backend}
+                 "likelihood": cfg.cues.likelihood, "backend": imaging.backend,
+                 "compiled": bool(cfg.tracker.compile and tracker.use_fast_path)}
     with torch.inference_mode():
         out["line_kornia"] = timed(lambda: line_k(torch.from_numpy(pair_np).to(dev).permute(0, 3, 1, 2)),
                                    args.repeats, args.warmup, cuda)
@@ -154,14 +157,18 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
             chunk = tracker.config.tracker.fast_chunk_particles
             q_chunks = q.split(chunk) if 0 < chunk < n else [q]
 
+            first = time.perf_counter()  # with tracker.compile: the first call compiles
+            tracker.grid_fn(tracker.frames_fn(q_chunks[0]))
+            out["first_call_s"] = time.perf_counter() - first
+
             def fk_only():
-                return [fk.frames_particles_last(qc) for qc in q_chunks]
+                return [tracker.frames_fn(qc) for qc in q_chunks]
 
             def fk_proj():  # FK, face and hand points, edge points as grid_sample's grids
                 out = []
                 for qc in q_chunks:
-                    frames = fk.frames_particles_last(qc)
-                    out.append((tracker.edge_grid(frames), model.blob_points_from_frames(frames)))
+                    frames = tracker.frames_fn(qc)
+                    out.append((tracker.grid_fn(frames), model.blob_points_from_frames(frames)))
                 return out
 
             projected = fk_proj()
@@ -234,7 +241,7 @@ def format_table(rows: list[dict]) -> str:
                  f"~{PARSEC['ns_per_point_2thr']:.0f} ({PARSEC['ns_per_point_1thr']}) | |")
     for r in rows:
         lines.append("| " + " | ".join([
-            f"{r['device']}, FK {r['fk']}", str(r["threads"]), str(r["particles"]), cell(r, "line_kornia"),
+            f"{r['device']}, FK {r['fk']}{' compiled' if r.get('compiled') else ''}", str(r["threads"]), str(r["particles"]), cell(r, "line_kornia"),
             cell(r, "line_opencv"),
             cell(r, "blobs"), cell(r, "fk_only"), cell(r, "fk_proj"), cell(r, "likelihood"), cell(r, "filter_step"),
             cell(r, "filter_step_reference"),
@@ -275,8 +282,9 @@ def main(argv=None) -> int:
                 for threads in ([1] if device == "cuda" else args.threads):
                     r = bench_config(args, cfg_fk, seq, frame, device, threads, n)
                     rows.append(r)
+                    compiled = f", first call (compile) {r['first_call_s']:.1f} s" if r.get("compiled") else ""
                     print(f"  {device} {threads} thr N={n} FK {fk}: total {r['total_ms']:.1f} ms "
-                          f"({r['fps']:.1f} fps), {r['us_per_evaluation']:.2f} us/eval", flush=True)
+                          f"({r['fps']:.1f} fps), {r['us_per_evaluation']:.2f} us/eval{compiled}", flush=True)
     load_after = os.getloadavg()
     print()
     fk_text = {"fused": "fused FK built from the pytorch-kinematics chain (torchmocap.body.kinematics.FusedFK)",

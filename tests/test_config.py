@@ -12,7 +12,7 @@ def test_paper_preset_equals_defaults():
 
 @pytest.mark.parametrize("name, changes", [
     ("partitioned.yaml", {("tracker", "partitioned"): True}),
-    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv"}),
+    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("tracker", "compile"): True}),
 ])
 def test_other_presets_differ_from_the_paper_only_where_they_say(name, changes):
     preset = load_config(REPO / "configs" / name)

@@ -109,3 +109,20 @@ def test_cli_bad_inputs_give_one_clear_error(scene, tmp_path, capsys):
     bad_cfg.write_text("filter:\n  particlez: 3\n")
     assert main([str(scene), "--out", str(tmp_path / "o2"), "--config", str(bad_cfg), "--quiet"]) == 2
     assert "filter.particlez" in capsys.readouterr().err
+
+
+def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
+    import torch
+
+    from torchmocap import tracker as tracker_module
+
+    def broken_compile(fn, dynamic=False):
+        def compiled(*args):
+            raise RuntimeError("no C++ compiler")
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    fn = tracker_module.compiled_or_eager(lambda x: x + 1)
+    with pytest.warns(UserWarning, match="tracker.compile: torch.compile failed"):
+        assert fn(1) == 2
+    assert fn(2) == 3  # eager from then on, no second warning

@@ -15,6 +15,7 @@ the estimate's head and hands and the blobs that were seen.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator
 
@@ -70,6 +71,26 @@ class FrameResult:
         return self.state == "tracking"
 
 
+def compiled_or_eager(fn):
+    """``fn`` through ``torch.compile(dynamic=False)``; if compiling fails (no C++ compiler, an
+    unsupported op), one warning and ``fn`` itself from then on."""
+    compiled = torch.compile(fn, dynamic=False)
+    state = {"fn": compiled}
+
+    def call(*args):
+        try:
+            return state["fn"](*args)
+        except Exception as err:  # noqa: BLE001 - any compile failure falls back to eager
+            if state["fn"] is fn:
+                raise
+            warnings.warn(f"tracker.compile: torch.compile failed ({type(err).__name__}: {err}); running eagerly",
+                          stacklevel=2)
+            state["fn"] = fn
+            return fn(*args)
+
+    return call
+
+
 def _merge_blobs(first: BlobObservation, second: BlobObservation) -> BlobObservation:
     """Rows of ``first`` where present, else those of ``second``."""
     use = first.present
@@ -105,6 +126,10 @@ class Tracker(TrackerLikelihood):
         # (the same numbers as the reference path through cue_inputs and Likelihood, ~3x faster).
         self.use_fast_path = config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
         self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index]).to(self.device)
+        self.frames_fn = self.model.fused_fk.frames_particles_last  # q -> FK frames, particle last
+        self.grid_fn = self.edge_grid  # frames -> GridPoints
+        if config.tracker.compile and self.use_fast_path:
+            self.frames_fn, self.grid_fn = compiled_or_eager(self.frames_fn), compiled_or_eager(self.grid_fn)
         t = config.tracker
         sigma = self.model.noise_sigma * (t.reference_fps / self.fps) * t.noise_scale
         self.filter = ParticleFilter(config.filter, sigma, self.model.lower, self.model.upper)

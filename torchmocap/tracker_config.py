@@ -70,6 +70,12 @@ class TrackerConfig:
     interleaved runs: 90 ms whole, 57 ms in chunks of 500, 49-52 ms of 1000, 59-72 ms of
     1500-2000; at N = 1000 whole and 500 tie)."""
 
+    compile: bool = False
+    """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): the filter step
+    ran 25-30% faster (fast.yaml, 2 threads: N = 1000 5.7-7.5 -> 4.3-5.2 ms, N = 10000 51-56 ->
+    38-42 ms), after a compile of ~16 s on first use (~3 s from inductor's cache) for each
+    particle chunk shape. Needs a C++ compiler; without one the tracker warns and runs eagerly."""
+
     def __post_init__(self):
         from .config import _choice, _positive
 

@@ -105,10 +105,10 @@ class TrackerLikelihood:
         use_edges = bool(terms & {"eq2", "eq6"})
 
         def one_chunk(q: torch.Tensor) -> torch.Tensor:
-            frames = self.model.fused_fk.frames_particles_last(q)
+            frames = self.frames_fn(q)
             log_l = self.log_prior(q)
             if use_edges:
-                points = self.edge_grid(frames)
+                points = self.grid_fn(frames)
                 sums = read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
                                       points.num_points, squares=squares)
                 log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
