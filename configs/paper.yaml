@@ -79,5 +79,5 @@ tracker:
   blobs_attached_to_shirt: true
   partitioned: false
   chunk_particles: 500
-  fast_chunk_particles: 1000
+  fast_chunk_points: 1100000
   compile: false

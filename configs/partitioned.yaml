@@ -77,5 +77,5 @@ tracker:
   blobs_attached_to_shirt: true
   partitioned: true
   chunk_particles: 500
-  fast_chunk_particles: 1000
+  fast_chunk_points: 1100000
   compile: false

@@ -21,7 +21,7 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
 
 With the tracker's fast path (the paper preset: Eq. 6 + Eq. 9, fused FK) the FK, FK + proj
-and likelihood stages are its own, run in its chunks of ``tracker.fast_chunk_particles``: FK
+and likelihood stages are its own, run in its chunks (``Tracker.fast_chunk``): FK
 particle last, edge points as ``grid_sample``'s grid (``body.EdgeGrid``), map and validity
 reads (``cues.edge_grid``).
 - total = image line (configured backend) + one filter step, and fps = 1000 / total; the
@@ -154,7 +154,7 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         cfg_c = tracker.config.cues
         ones = torch.ones_like(maps.gradient)
         if tracker.use_fast_path:  # the tracker's own stages (Tracker._fast_log_likelihood), in its chunks
-            chunk = tracker.config.tracker.fast_chunk_particles
+            chunk = tracker.fast_chunk()
             q_chunks = q.split(chunk) if 0 < chunk < n else [q]
 
             first = time.perf_counter()  # with tracker.compile: the first call compiles

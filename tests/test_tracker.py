@@ -42,8 +42,10 @@ def test_chunked_likelihood_equals_the_whole_batch(scene):
     frame = seq[3]
     base = replace_path(TrackConfig(), "tracker.device", "cpu")
     values = {}
-    for chunk in (0, 128):
-        cfg = replace_path(replace_path(base, "tracker.chunk_particles", chunk), "tracker.fast_chunk_particles", chunk)
+    for chunk in (0, 128):  # 0: all at once
+        # chunk 128: 128 particles a call on the reference path, 100 000 points (47 particles) on the fast one
+        cfg = replace_path(replace_path(base, "tracker.chunk_particles", chunk), "tracker.fast_chunk_points",
+                           100000 if chunk else 0)
         tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
         maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
         blobs = tracker.blob_detector(maps.skin)
@@ -65,7 +67,7 @@ def test_fast_path_likelihood_equals_the_reference_path(scene, likelihood):
     seq = open_sequence(scene)
     frame = seq[3]
     cfg = replace_path(replace_path(TrackConfig(), "tracker.device", "cpu"), "cues.likelihood", likelihood)
-    tracker = Tracker(replace_path(replace_path(cfg, "tracker.chunk_particles", 128), "tracker.fast_chunk_particles", 128),
+    tracker = Tracker(replace_path(replace_path(cfg, "tracker.chunk_particles", 128), "tracker.fast_chunk_points", 100000),
                       seq.rig, seq.subject, seq.fps)
     assert tracker.use_fast_path
     maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))

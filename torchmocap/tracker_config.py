@@ -64,11 +64,13 @@ class TrackerConfig:
     buffers of 1000 particles x 2 cameras x ~930 edge points (15 MB each) spill out of the CPU
     caches, 500 at a time run 1.3-1.6x faster (measured on this 2-core machine: N = 1000
     46-55 -> 35-38 ms, N = 10000 676 -> 408 ms)."""
-    fast_chunk_particles: int = 1000
-    """The same for the fast path (``Tracker.use_fast_path``: Eq. 2/6 + Eq. 9), which keeps
-    fewer bytes per particle: 1000 at a time measured best (N = 10000, 2 threads, fast.yaml,
-    interleaved runs: 90 ms whole, 57 ms in chunks of 500, 49-52 ms of 1000, 59-72 ms of
-    1500-2000; at N = 1000 whole and 500 tie)."""
+    fast_chunk_points: int = 1_100_000
+    """The same for the fast path (``Tracker.use_fast_path``: Eq. 2/6 + Eq. 9), counted in
+    edge points (particles x cameras x points per camera): each call takes
+    ``fast_chunk_points // (cameras x points)`` particles (0 = all at once). ~1.1 M measured
+    best: fast.yaml (2 x 542 points) ran N = 10000 in 90 ms whole, 57 ms in chunks of 500,
+    49-52 ms of 1000, 59-72 ms of 1500-2000 particles; the paper preset (2 x 1060 points) 172 ms
+    in chunks of 1000 against 81-88 ms of 500 (2 threads, interleaved runs)."""
 
     compile: bool = False
     """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): the filter step
@@ -83,7 +85,7 @@ class TrackerConfig:
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
                     "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad"):
             _positive(f"tracker.{key}", getattr(self, key))
-        for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_particles"):
+        for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_points"):
             value = getattr(self, key)
             minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:

@@ -64,14 +64,14 @@ class TrackerLikelihood:
 
     def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
-        (``chunked``: ``tracker.chunk_particles`` at a time, ``fast_chunk_particles`` on the fast
+        (``chunked``: ``tracker.chunk_particles`` at a time, ``fast_chunk_points`` worth on the fast
         path; False for callers whose particle
         rows are tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         fast = self.use_fast_path and maps.gradient.dim() == 4
         t = self.config.tracker
-        chunk = (t.fast_chunk_particles if fast else t.chunk_particles) if chunked else 0
+        chunk = (self.fast_chunk() if fast else t.chunk_particles) if chunked else 0
 
         def reference_chunk(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
@@ -92,6 +92,11 @@ class TrackerLikelihood:
             return torch.cat([one_chunk(part) for part in q.split(chunk)])
 
         return log_likelihood
+
+    def fast_chunk(self) -> int:
+        """Particles per fast-path likelihood call (``tracker.fast_chunk_points``; 0: all)."""
+        budget = self.config.tracker.fast_chunk_points
+        return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
     def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
         """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
