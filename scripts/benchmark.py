@@ -19,13 +19,13 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   time, compile included, is printed); and the same step
   through the reference path (``cue_inputs`` + ``Likelihood``: ``[N, L, 4, 4]`` poses,
   ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
+- total = image line (configured backend) + one filter step, and fps = 1000 / total; the
+  paper's 66 ms = 14 + 23 + 29 ms (image line, FK + projection, likelihood) at N = 1000.
 
 With the tracker's fast path (the paper preset: Eq. 6 + Eq. 9, fused FK) the FK, FK + proj
 and likelihood stages are its own, run in its chunks (``Tracker.fast_chunk``): FK
 particle last, edge points as ``grid_sample``'s grid (``body.EdgeGrid``), map and validity
 reads (``cues.edge_grid``).
-- total = image line (configured backend) + one filter step, and fps = 1000 / total; the
-  paper's 66 ms = 14 + 23 + 29 ms (image line, FK + projection, likelihood) at N = 1000.
 
 Per particle evaluation (us) = (FK + projection + likelihood) / N; per sampled edge point
 (ns) = likelihood / (N x cameras x points per camera), and the same for the map reads

@@ -128,3 +128,24 @@ def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
     with pytest.warns(UserWarning, match="tracker.compile: torch.compile failed"):
         assert fn(1) == 2
     assert fn(2) == 3  # eager from then on, no second warning
+
+
+def test_compiled_function_errors_after_a_good_first_call_are_not_swallowed(monkeypatch):
+    import torch
+
+    from torchmocap import tracker as tracker_module
+
+    monkeypatch.setattr(torch, "compile", lambda fn, dynamic=False: fn)  # "compiles" fine
+    calls = []
+
+    def fn(x):
+        calls.append(x)
+        if x < 0:
+            raise ValueError("bad input")
+        return x
+
+    wrapped = tracker_module.compiled_or_eager(fn)
+    assert wrapped(1) == 1
+    with pytest.raises(ValueError, match="bad input"):
+        wrapped(-1)  # a real error, not a compile failure: raised, no fallback, no warning
+    assert calls == [1, -1]

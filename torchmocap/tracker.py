@@ -74,15 +74,15 @@ class FrameResult:
 def compiled_or_eager(fn):
     """``fn`` through ``torch.compile(dynamic=False)``; if compiling fails (no C++ compiler, an
     unsupported op), one warning and ``fn`` itself from then on."""
-    compiled = torch.compile(fn, dynamic=False)
-    state = {"fn": compiled}
+    state = {"fn": torch.compile(fn, dynamic=False), "tried": False}
 
     def call(*args):
+        if state["tried"]:  # after the first call: no more catching (real errors stay errors)
+            return state["fn"](*args)
+        state["tried"] = True
         try:
             return state["fn"](*args)
-        except Exception as err:  # noqa: BLE001 - any compile failure falls back to eager
-            if state["fn"] is fn:
-                raise
+        except Exception as err:  # noqa: BLE001 - a compile failure, whatever its type
             warnings.warn(f"tracker.compile: torch.compile failed ({type(err).__name__}: {err}); running eagerly",
                           stacklevel=2)
             state["fn"] = fn
@@ -124,7 +124,8 @@ class Tracker(TrackerLikelihood):
         self.needs_region = "eq3" in self.likelihood.terms
         # The fast path: FK particle last -> edge points as grid_sample's grid -> Eq. 2/6 + Eq. 9
         # (the same numbers as the reference path through cue_inputs and Likelihood, ~3x faster).
-        self.use_fast_path = config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
+        self.use_fast_path = (config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
+                              and self.sampler.same_image_size)  # one grid per camera batch: one size
         self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index]).to(self.device)
         self.frames_fn = self.model.fused_fk.frames_particles_last  # q -> FK frames, particle last
         self.grid_fn = self.edge_grid  # frames -> GridPoints

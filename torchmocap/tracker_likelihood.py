@@ -64,32 +64,30 @@ class TrackerLikelihood:
 
     def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
-        (``chunked``: ``tracker.chunk_particles`` at a time, ``fast_chunk_points`` worth on the fast
-        path; False for callers whose particle
-        rows are tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
+        (``chunked``: ``tracker.chunk_particles`` at a time on the reference path,
+        ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
+        tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-        fast = self.use_fast_path and maps.gradient.dim() == 4
-        t = self.config.tracker
-        chunk = (self.fast_chunk() if fast else t.chunk_particles) if chunked else 0
+        fast_fn = None
+        if self.use_fast_path and maps.gradient.dim() == 4:
+            fast_fn = self._fast_log_likelihood(maps.gradient, positions, present)
 
-        def reference_chunk(q: torch.Tensor) -> torch.Tensor:
+        def reference_fn(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
             return self.likelihood(inputs) + self.log_prior(q)
 
-        fast_chunk = self._fast_log_likelihood(maps.gradient, positions, present) if fast else None
-
-        def one_chunk(q: torch.Tensor) -> torch.Tensor:
-            # the fast path computes no gradients: q that needs them (refinement) takes the reference
-            if fast_chunk is None or (q.requires_grad and torch.is_grad_enabled()):
-                return reference_chunk(q)
-            return fast_chunk(q)
-
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
+            # the fast path computes no gradients: q that needs them (refinement) takes the reference
+            fast = fast_fn is not None and not (q.requires_grad and torch.is_grad_enabled())
+            fn = fast_fn if fast else reference_fn
+            chunk = (self.fast_chunk() if fast else self.config.tracker.chunk_particles) if chunked else 0
             if chunk <= 0 or q.shape[0] <= chunk:
-                return one_chunk(q)
-            # a loop over blocks of particles, not particles: each block's buffers stay in cache
-            return torch.cat([one_chunk(part) for part in q.split(chunk)])
+                return fn(q)
+            # a loop over blocks of particles, not particles: each block's buffers stay in cache;
+            # equal blocks, so that a compiled fast path sees one shape
+            pieces = -(-q.shape[0] // chunk)
+            return torch.cat([fn(part) for part in q.split(-(-q.shape[0] // pieces))])
 
         return log_likelihood
 

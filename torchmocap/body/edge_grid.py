@@ -33,8 +33,10 @@ from .edges import CORNERS_PER_PART, SilhouetteEdges
 
 __all__ = ["EdgeGrid", "GridPoints", "group_parts"]
 
-FAR = -1e6
-"""Grid x coordinate of points that must read 0 and count as invalid (far outside the image)."""
+FAR = -4.0
+"""Grid x coordinate of points that must read 0 and count as invalid: 1.5 image widths left of
+the image (a line is far as a whole, never interpolated with a real knot; small enough that
+``grid_sample``'s pixel index cannot overflow)."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,8 @@ def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 class EdgeGrid(torch.nn.Module):
-    """``frames [F, 3, 4, N]`` -> edge points ``[C, P, N, 2]`` in normalised grid coordinates.
+    """``frames [F, 3, 4, N]`` -> ``GridPoints``: the edge points as grids ``[C, P_g, N, 2]`` of
+    normalised coordinates, one per group of parts (padding rows far outside).
 
     Args:
         edges: the edge sampler whose points to emit (geometry, cameras, knots, weights).
@@ -98,7 +101,7 @@ class EdgeGrid(torch.nn.Module):
         radii = torch.stack((edges.radii_a, edges.radii_b), 1)  # [Pr, end, (r1, r2)]
         self.register_buffer("r1", radii[None, :, :, 0, None])  # [1, Pr, end, 1]
         self.register_buffer("r2", radii[None, :, :, 1, None])
-        self.register_buffer("side_sign", torch.tensor([1.0, -1.0])[:, None, None, None])  # [side, 1, 1, 1]
+        self.register_buffer("side_sign", torch.tensor([1.0, -1.0], device=edges.a.device)[:, None, None, None])
         self.register_buffer("centers", edges.centers[:, None, :, None])  # [C, 1, 3, 1]
         self.register_buffer("R_cam", edges.R_cam[:, None, :, :, None])  # [C, 1, 3, 3, 1]
         self.register_buffer("t_cam", edges.t_cam[:, None, :, None])  # [C, 1, 3, 1]
@@ -112,9 +115,9 @@ class EdgeGrid(torch.nn.Module):
         self.register_buffer("sy", as_c(scale[:, 1]))
         self.register_buffer("ox", as_c(offset[:, 0]))
         self.register_buffer("oy", as_c(offset[:, 1]))
-        # distortion coefficients per camera, the tangential ones pre-scaled by the grid scale
-        # (gx = sx (x radial + 2 p1 x y + p2 (r2 + 2 x^2)) + ox); the rational denominator and
-        # k3 only when some camera has them (most calibrations: k1 k2 p1 p2 only)
+        # distortion coefficients per camera (gx = sx (x radial + 2 p1 x y + p2 (r2 + 2 x^2)) + ox);
+        # the rational denominator and k3 only when some camera has them (most calibrations:
+        # k1 k2 p1 p2 only)
         d = edges.dist  # [C, 8]: k1 k2 p1 p2 k3 k4 k5 k6
         self.has_distortion = edges.has_distortion
         self.has_k3 = bool((d[:, 4] != 0).any())

@@ -7,11 +7,13 @@ p(t) = r1 cos t e1 + r2 sin t e2 the normal is ∝ (cos t / r1) e1 + (sin t / r2
 (cos t, sin t) ∝ ±(w·e2 / r2, -w·e1 / r1). For round cones this is DESIGN's
 n = normalise((B - A) x (M - O)). The two contour lines A ± offset_A -> B ± offset_B, and for
 a part with a cap (``Primitive.caps``: a garment boundary across an end, the shirt's hem) the
-chord A + offset_A -> A - offset_A across that end, are sampled in *undistorted normalised*
-coordinates (where a 3D line stays a line) by one matrix product with a fixed weight matrix,
-then distorted and mapped to pixels. The chord is where the end's rim projects when seen
-edge-on; seen from above or below, the rim's outer arc bulges past it by up to
-r_depth x sin(elevation) (~3 px for a hem 0.5 m below the cameras at 2.5 m).
+outer arc of that end's rim, as two lines A + offset_A -> R_A -> A - offset_A through the rim
+point R_A a quarter turn on from the contour points (on the side whose half of the rim projects
+outside the part), are sampled in *undistorted normalised* coordinates (where a 3D line stays a
+line) by one matrix product with a fixed weight matrix, then distorted and mapped to pixels.
+Seen edge-on the arc is the chord A ± offset_A; seen from above or below it bulges past the
+chord by up to r_depth x sin(elevation) (~3 px for a hem 0.5 m below the cameras at 2.5 m), and
+the two lines stay within 0.41 of that of the true half ellipse.
 """
 
 from __future__ import annotations
@@ -169,7 +171,7 @@ class SilhouetteEdges(torch.nn.Module):
 
     def contour_endpoints(self, link_poses: torch.Tensor) -> torch.Tensor:
         """``link_poses [N, L, 4, 4]`` -> the lines' end points in world ``[N, C, lines, 2, 3]``
-        (contour lines, then cap chords)."""
+        (contour lines, then the caps' rim lines)."""
         R = link_poses[:, self.link_index, :3, :3]  # [N, Pr, 3, 3]
         t = link_poses[:, self.link_index, :3, 3]
         # R @ v for tiny 3-vectors: elementwise products beat batched 3x3 matmuls on the CPU

@@ -89,7 +89,7 @@ class FusedFK(torch.nn.Module):
         slide = torch.where(revolute[:, None], 0, slide)
         # The local 3 x 4 transform of every moving frame (all but the root) is
         # local_const + sin q local_sin + (1 - cos q) local_cos + q local_slide, stored particle
-        # axis last ([F - 1, 3, 4, 1]) to broadcast over the particles of the [..., N] layout.
+        # axis last ([F - 1, 4, 4, 1]) to broadcast over the particles of the [..., N] layout.
         # Homogeneous 4 x 4 with the bottom row (0 0 0 1) in local_const: one product composes
         # rotation and translation.
         zero = torch.zeros(len(frames), 3, 1, dtype=torch.float64)
@@ -110,8 +110,8 @@ class FusedFK(torch.nn.Module):
             par = [max(f[1], 0) for f in frames[lo:hi]]
             consecutive = par == list(range(par[0], par[0] + len(par)))
             single = len(set(par)) == 1
-            self._parent_runs.append((par[0], par[0] + 1, True) if single else
-                                     (par[0], par[-1] + 1, False) if consecutive else None)
+            self._parent_runs.append((par[0], par[0] + 1) if single else
+                                     (par[0], par[-1] + 1) if consecutive else None)
         self.register_buffer("out_index", torch.tensor([names.index(n) for n in link_names]))
         self.frame_names = names
         self.link_names = list(link_names)

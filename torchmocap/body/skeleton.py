@@ -84,8 +84,8 @@ class Primitive:
     kind: str = "cone"
     """``cone`` (a to b) or ``sphere`` (centre a, radius radii_a[0]; b unused)."""
     caps: tuple[str, ...] = ()
-    """Ends ("a", "b") where the garment ends across the part (the shirt's hem): their chords
-    are sampled as silhouette edges too."""
+    """Ends ("a", "b") where the garment ends across the part (the shirt's hem): the outer arc
+    of their rims is sampled as silhouette edges too (``body.edges``)."""
 
 
 @dataclass(frozen=True)
