@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .edges import CORNERS_PER_PART, SilhouetteEdges
+from .edges import CORNERS_PER_PART, SilhouetteEdges, _distort_xy
 
 __all__ = ["EdgeGrid", "GridPoints", "group_parts"]
 
@@ -115,15 +115,9 @@ class EdgeGrid(torch.nn.Module):
         self.register_buffer("sy", as_c(scale[:, 1]))
         self.register_buffer("ox", as_c(offset[:, 0]))
         self.register_buffer("oy", as_c(offset[:, 1]))
-        # distortion coefficients per camera (gx = sx (x radial + 2 p1 x y + p2 (r2 + 2 x^2)) + ox);
-        # the rational denominator and k3 only when some camera has them (most calibrations:
-        # k1 k2 p1 p2 only)
-        d = edges.dist  # [C, 8]: k1 k2 p1 p2 k3 k4 k5 k6
+        # distortion coefficients [8, C, 1, 1, 1] (k1 k2 p1 p2 k3 k4 k5 k6), per camera
         self.has_distortion = edges.has_distortion
-        self.has_k3 = bool((d[:, 4] != 0).any())
-        self.has_rational = bool((d[:, 5:] != 0).any())
-        for i, name in enumerate(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")):
-            self.register_buffer(name, as_c(d[:, i]))
+        self.register_buffer("dist", edges.dist.T[:, :, None, None, None].contiguous())
         self.min_depth_mm = edges.min_depth_mm
         self.knots = K_ = edges.knots
         self.num_points = edges.num_points
@@ -173,23 +167,11 @@ class EdgeGrid(torch.nn.Module):
 
     def _distort_to_grid(self, x: torch.Tensor, y: torch.Tensor, out: torch.Tensor) -> None:
         """Normalised undistorted ``x, y [C, lines, K, N]`` -> grid coordinates written into
-        ``out [C, lines, K, N, 2]`` (OpenCV's model, as ``camera.distort_normalized``)."""
-        if not self.has_distortion:
-            torch.addcmul(self.ox, x, self.sx, out=out[..., 0])
-            torch.addcmul(self.oy, y, self.sy, out=out[..., 1])
-            return
-        xx, yy, xy = x * x, y * y, x * y
-        r2 = xx + yy
-        poly = self.k3 * r2 + self.k2 if self.has_k3 else self.k2.expand_as(r2)
-        radial = torch.addcmul(self.k1, r2, poly).mul_(r2).add_(1.0)  # 1 + k1 r2 + k2 r2^2 (+ k3 r2^3)
-        if self.has_rational:
-            denom = torch.addcmul(self.k5, r2, self.k6).mul_(r2).add_(self.k4).mul_(r2).add_(1.0)
-            radial = radial.div_(denom)
-        # x radial + 2 p1 x y + p2 (r2 + 2 x^2), then the grid map
-        xd = torch.addcmul(x * radial, xy, 2 * self.p1).addcmul_(r2 + 2 * xx, self.p2)
-        yd = torch.addcmul(y * radial, xy, 2 * self.p2).addcmul_(r2 + 2 * yy, self.p1)
-        torch.addcmul(self.ox, xd, self.sx, out=out[..., 0])
-        torch.addcmul(self.oy, yd, self.sy, out=out[..., 1])
+        ``out [C, lines, K, N, 2]`` (OpenCV's model, the reference sampler's ``_distort_xy``)."""
+        if self.has_distortion:
+            x, y = _distort_xy(x, y, self.dist)
+        torch.addcmul(self.ox, x, self.sx, out=out[..., 0])
+        torch.addcmul(self.oy, y, self.sy, out=out[..., 1])
 
     def forward(self, frames: torch.Tensor) -> GridPoints:
         """``frames [F, 3, 4, N]`` (T_world_frame, particle axis last) -> ``GridPoints``."""

@@ -34,11 +34,13 @@ CORNERS_PER_PART = 6
 
 
 def _distort_xy(x: torch.Tensor, y: torch.Tensor, dist_8c: torch.Tensor):
-    """OpenCV distortion of normalised ``x, y [..., C]`` with coefficients ``dist_8c [8, C]``.
+    """OpenCV distortion of normalised ``x, y`` with coefficients ``dist_8c [8, ...]``, each of
+    the 8 broadcast against x (``[8, C]`` for ``x [..., C]``; ``EdgeGrid``: ``[8, C, 1, 1, 1]``
+    for its camera-first ``[C, lines, K, N]``).
 
     The same model as ``camera.distort_normalized``, written on separate contiguous x and y with
-    per-camera coefficients broadcast over the last axis (elementwise ops on strided views of
-    interleaved xy were the slowest part of edge sampling).
+    per-camera coefficients broadcast (elementwise ops on strided views of interleaved xy were
+    the slowest part of edge sampling).
     """
     k1, k2, p1, p2, k3, k4, k5, k6 = dist_8c
     xx, yy, xy2 = x * x, y * y, 2 * x * y
