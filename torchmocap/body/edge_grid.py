@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 
 from .edges import CORNERS_PER_PART, SilhouetteEdges, _distort_xy
+from .kinematics import rotate_particles_last
 
 __all__ = ["EdgeGrid", "GridPoints", "group_parts"]
 
@@ -75,13 +76,6 @@ def group_parts(counts: list[int], lines: list[int] | None = None, max_padding: 
             runs.append((start, i))
             start = i
     return runs
-
-
-def _rotate(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """``R [Pr, 3, 3, N]`` times constant vectors ``v [Pr, V, 3]`` -> ``[Pr, V, 3, N]``."""
-    R = R[:, None]  # [Pr, 1, 3, 3, N]
-    v = v[:, :, None, :, None]  # [Pr, V, 1, 3, 1]
-    return R[:, :, :, 0] * v[:, :, :, 0] + R[:, :, :, 1] * v[:, :, :, 1] + R[:, :, :, 2] * v[:, :, :, 2]
 
 
 class EdgeGrid(torch.nn.Module):
@@ -180,7 +174,7 @@ class EdgeGrid(torch.nn.Module):
                              "for gradients use SilhouetteEdges (BodyModel.edge_sampler) and cues.sample_map")
         T = frames[self.primitive_frames]  # [Pr, 3, 4, N]
         N = T.shape[-1]
-        rotated = _rotate(T[:, :, :3], self.vectors)  # [Pr, 4, 3, N]: R a, R b, e1, e2
+        rotated = rotate_particles_last(T[:, :, :3], self.vectors)  # [Pr, 4, 3, N]: R a, R b, e1, e2
         ends = rotated[:, :2] + T[:, None, :, 3]  # [Pr, end, 3, N]: the axis ends A, B
         e1, e2 = rotated[:, 2:3], rotated[:, 3:4]  # [Pr, 1, 3, N]
         # contour generator directions, as SilhouetteEdges.contour_endpoints:

@@ -15,7 +15,15 @@ from __future__ import annotations
 import pytorch_kinematics as pk
 import torch
 
-__all__ = ["FusedFK", "reference_fk"]
+__all__ = ["FusedFK", "reference_fk", "rotate_particles_last"]
+
+
+def rotate_particles_last(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotations particle last ``R [P, 3, 3, N]`` (e.g. ``frames_particles_last(q)[idx, :, :3]``)
+    times constant vectors ``v [P, V, 3]`` -> ``[P, V, 3, N]``, as three broadcast products."""
+    R = R[:, None]  # [P, 1, 3, 3, N]
+    v = v[:, :, None, :, None]  # [P, V, 1, 3, 1]
+    return R[:, :, :, 0] * v[:, :, :, 0] + R[:, :, :, 1] * v[:, :, :, 1] + R[:, :, :, 2] * v[:, :, :, 2]
 
 
 def _skew(a: torch.Tensor) -> torch.Tensor:

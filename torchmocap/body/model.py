@@ -9,7 +9,7 @@ import torch
 
 from ..camera import StereoRig
 from .edges import EdgeSamples, SilhouetteEdges
-from .kinematics import FusedFK, reference_fk
+from .kinematics import FusedFK, reference_fk, rotate_particles_last
 from .skeleton import SKELETONS, SkeletonSpec
 from .subject import SubjectMeasurements
 from .urdf import build_urdf
@@ -115,9 +115,8 @@ class BodyModel(torch.nn.Module):
         """FK frames particle last ``[F, 3, 4, N]`` (``FusedFK.frames_particles_last``) ->
         ``[N, 3, 3]``, as ``blob_points_from_links``."""
         T = frames[self.fused_fk.out_index[self.blob_link]]  # [3, 3, 4, N]
-        R, t = T[:, :, :3], T[:, :, 3]
-        o = self.blob_offset[:, None, :, None]  # [3, 1, 3, 1]
-        return (R[:, :, 0] * o[:, :, 0] + R[:, :, 1] * o[:, :, 1] + R[:, :, 2] * o[:, :, 2] + t).permute(2, 0, 1)
+        points = rotate_particles_last(T[:, :, :3], self.blob_offset[:, None])[:, 0] + T[:, :, 3]  # [3, 3, N]
+        return points.permute(2, 0, 1)
 
     def forward(self, q: torch.Tensor) -> BodyPose:
         """``q [N, D]`` (rad, root translation mm) -> ``BodyPose``. Does not clamp."""
