@@ -57,11 +57,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.config import load_config, replace_path  # noqa: E402
 from torchmocap.cues import sample_map  # noqa: E402
-from torchmocap.cues.distance import log_p_distance_missing  # noqa: E402
-from torchmocap.cues.edge_grid import log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums  # noqa: E402
 from torchmocap.imaging import ImageLine  # noqa: E402
 from torchmocap.io import open_sequence  # noqa: E402
 from torchmocap.tracker import Tracker  # noqa: E402
+from torchmocap.tracker_likelihood import split_particles  # noqa: E402
 
 PAPER = {"line_kornia": 14.0, "fk_proj": 23.0, "likelihood": 29.0, "total": 66.0}
 """Table 1 of the paper: N = 1000, 3 GHz CPU (one thread), ms."""
@@ -150,44 +149,27 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         model = tracker.model
         positions, present = blobs.positions_mm.to(dev), blobs.present.to(dev)
 
-        fk = model.fused_fk
-        cfg_c = tracker.config.cues
-        ones = torch.ones_like(maps.gradient)
-        if tracker.use_fast_path:  # the tracker's own stages (Tracker._fast_log_likelihood), in its chunks
-            chunk = tracker.fast_chunk()
-            q_chunks = q.split(chunk) if 0 < chunk < n else [q]
+        if tracker.use_fast_path:  # the tracker's own stages (Tracker.fast_stages), in its chunks
+            q_chunks = split_particles(q, tracker.fast_chunk())
+            project, read, score = tracker.fast_stages(maps.gradient, positions, present)
 
             first = time.perf_counter()  # with tracker.compile: the first call compiles
-            tracker.grid_fn(tracker.frames_fn(q_chunks[0]))
+            project(q_chunks[0])
             out["first_call_s"] = time.perf_counter() - first
 
             def fk_only():
                 return [tracker.frames_fn(qc) for qc in q_chunks]
 
             def fk_proj():  # FK, face and hand points, edge points as grid_sample's grids
-                out = []
-                for qc in q_chunks:
-                    frames = tracker.frames_fn(qc)
-                    out.append((tracker.grid_fn(frames), model.blob_points_from_frames(frames)))
-                return out
+                return [project(qc) for qc in q_chunks]
 
             projected = fk_proj()
-            squares = "eq2" in tracker.likelihood.terms
-            edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
-
-            def reads(pts):
-                return read_edge_sums(maps.gradient, pts.grids, cfg_c.sample_mode, ones, pts.inside, pts.num_points,
-                                      squares)
 
             def likelihood():  # map reads, Eq. 6 (or 2), Eq. 9, upright prior
-                out = []
-                for qc, (pts, points) in zip(q_chunks, projected):
-                    out.append(edge_term(reads(pts), cfg_c.sigma_g, cfg_c.per_camera) + log_p_distance_missing(
-                        points, positions, present, cfg_c.sigma_d_mm, cfg_c.blob_depth_weight) + tracker.log_prior(qc))
-                return out
+                return [score(qc, read(pts), points) for qc, (pts, points) in zip(q_chunks, projected)]
 
             def map_reads():
-                return [reads(pts) for pts, _ in projected]
+                return [read(pts) for pts, _ in projected]
         else:
             def fk_only():
                 return model.link_poses(q)

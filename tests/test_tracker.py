@@ -149,3 +149,15 @@ def test_compiled_function_errors_after_a_good_first_call_are_not_swallowed(monk
     with pytest.raises(ValueError, match="bad input"):
         wrapped(-1)  # a real error, not a compile failure: raised, no fallback, no warning
     assert calls == [1, -1]
+
+
+def test_split_particles_gives_equal_blocks_within_the_chunk():
+    import torch
+
+    from torchmocap.tracker_likelihood import split_particles
+
+    q = torch.arange(1000.0)[:, None]
+    assert [len(p) for p in split_particles(q, 521)] == [500, 500]
+    assert [len(p) for p in split_particles(q, 300)] == [250, 250, 250, 250]
+    assert len(split_particles(q, 0)) == 1 and len(split_particles(q, 1000)) == 1
+    assert torch.equal(torch.cat(split_particles(q, 333)), q)

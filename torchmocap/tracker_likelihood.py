@@ -15,10 +15,20 @@ from .cues import (CueInputs, log_p_distance_missing, log_p_edge_sad_grid, log_p
                    region_samples, sample_map)
 from .imaging import BlobObservation
 
-__all__ = ["FAST_PATH_TERMS", "TrackerLikelihood"]
+__all__ = ["FAST_PATH_TERMS", "TrackerLikelihood", "split_particles"]
 
 FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
 """Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
+
+
+def split_particles(q: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
+    """``q [N, D]`` in blocks of at most ``chunk`` particles (0: one block), as equal as they go,
+    so that a compiled fast path sees one shape: 1000 in chunks of 521 -> 500 + 500."""
+    n = q.shape[0]
+    if chunk <= 0 or n <= chunk:
+        return (q,)
+    pieces = -(-n // chunk)
+    return q.split(-(-n // pieces))
 
 
 class TrackerLikelihood:
@@ -69,9 +79,13 @@ class TrackerLikelihood:
         tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-        fast_fn = None
-        if self.use_fast_path and maps.gradient.dim() == 4:
-            fast_fn = self._fast_log_likelihood(maps.gradient, positions, present)
+        stages = self.fast_stages(maps.gradient, positions, present) \
+            if self.use_fast_path and maps.gradient.dim() == 4 else None
+
+        def fast_fn(q: torch.Tensor) -> torch.Tensor:
+            project, read, score = stages
+            points, model_points = project(q)
+            return score(q, read(points), model_points)
 
         def reference_fn(q: torch.Tensor) -> torch.Tensor:
             inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
@@ -79,15 +93,11 @@ class TrackerLikelihood:
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
             # the fast path computes no gradients: q that needs them (refinement) takes the reference
-            fast = fast_fn is not None and not (q.requires_grad and torch.is_grad_enabled())
+            fast = stages is not None and not (q.requires_grad and torch.is_grad_enabled())
             fn = fast_fn if fast else reference_fn
             chunk = (self.fast_chunk() if fast else self.config.tracker.chunk_particles) if chunked else 0
-            if chunk <= 0 or q.shape[0] <= chunk:
-                return fn(q)
-            # a loop over blocks of particles, not particles: each block's buffers stay in cache;
-            # equal blocks, so that a compiled fast path sees one shape
-            pieces = -(-q.shape[0] // chunk)
-            return torch.cat([fn(part) for part in q.split(-(-q.shape[0] // pieces))])
+            parts = split_particles(q, chunk)
+            return fn(q) if len(parts) == 1 else torch.cat([fn(part) for part in parts])
 
         return log_likelihood
 
@@ -96,32 +106,42 @@ class TrackerLikelihood:
         budget = self.config.tracker.fast_chunk_points
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
-    def _fast_log_likelihood(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
+    def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
         """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
-        ``q [n, D] -> [n]`` for one chunk: the particles stay particle-last from the FK to the
-        map reads (no ``[N, L, 4, 4]`` poses, no ``[N, C, P, 2]`` pixels, no boolean masks);
-        ``gradient [C, 1, H, W]``. No gradients (see ``EdgeGrid``)."""
+        one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py`` times
+        them apart): ``project(q) -> (GridPoints | None, model points [n, 3, 3] | None)`` (FK and
+        edge points), ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums,
+        model_points) -> [n]`` (Eq. 2 / 6, Eq. 9, the upright prior). The particles stay
+        particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses, no
+        ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``. No gradients
+        (see ``EdgeGrid``)."""
         cfg, terms = self.config.cues, self.likelihood.terms
         ones = torch.ones_like(gradient)
         squares = "eq2" in terms
         edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
-        use_edges = bool(terms & {"eq2", "eq6"})
+        use_edges, use_blobs = bool(terms & {"eq2", "eq6"}), "eq9" in terms
 
-        def one_chunk(q: torch.Tensor) -> torch.Tensor:
+        def project(q: torch.Tensor):
             frames = self.frames_fn(q)
+            return (self.grid_fn(frames) if use_edges else None,
+                    self.model.blob_points_from_frames(frames) if use_blobs else None)
+
+        def read(points):
+            if points is None:
+                return None
+            return read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
+                                  points.num_points, squares=squares)
+
+        def score(q: torch.Tensor, sums, model_points) -> torch.Tensor:
             log_l = self.log_prior(q)
-            if use_edges:
-                points = self.grid_fn(frames)
-                sums = read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
-                                      points.num_points, squares=squares)
+            if sums is not None:
                 log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
-            if "eq9" in terms:
-                model_points = self.model.blob_points_from_frames(frames)
+            if model_points is not None:
                 log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,
                                                        cfg.blob_depth_weight)
             return log_l
 
-        return one_chunk
+        return project, read, score
 
     def make_partition_factors(self, maps, blobs: BlobObservation):
         """Per-partition log-factors whose sum is the frame's log-likelihood (up to validity
