@@ -123,7 +123,8 @@ class Tracker(TrackerLikelihood):
         self.needs_normals = "eq1" in self.likelihood.terms
         self.needs_region = "eq3" in self.likelihood.terms
         # The fast path: FK particle last -> edge points as grid_sample's grid -> Eq. 2/6 + Eq. 9
-        # (the same numbers as the reference path through cue_inputs and Likelihood, ~3x faster).
+        # (the same numbers as the reference path through cue_inputs and Likelihood; the filter
+        # step ~5x faster, scripts/benchmark.py).
         self.use_fast_path = (config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
                               and self.sampler.same_image_size)  # one grid per camera batch: one size
         self.edge_grid = EdgeGrid(self.sampler, self.model.fused_fk.out_index[self.sampler.link_index]).to(self.device)

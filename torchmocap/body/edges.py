@@ -187,30 +187,27 @@ class SilhouetteEdges(torch.nn.Module):
         w1 = (w * e1[:, None]).sum(-1)
         w2 = (w * e2[:, None]).sum(-1)
 
-        def offset(radii):  # [Pr, 2] -> [N, C, Pr, 3]
+        def contour_and_rim(radii):  # [Pr, 2] -> two [N, C, Pr, 3]
+            """The contour offset at angle t, (r1 cos t, r2 sin t), and the rim point a quarter
+            turn on, (-r1 sin t, r2 cos t): on the camera's side (its dot with w is > 0)."""
             r1, r2 = radii[:, 0], radii[:, 1]
             cs = torch.stack((w2 / r2, -w1 / r1), dim=-1)
             cs = cs / torch.linalg.norm(cs, dim=-1, keepdim=True).clamp(min=1e-12)
-            return (r1 * cs[..., 0])[..., None] * e1[:, None] + (r2 * cs[..., 1])[..., None] * e2[:, None]
+            cos_t, sin_t = cs[..., 0], cs[..., 1]
+            along = lambda c1, c2: c1[..., None] * e1[:, None] + c2[..., None] * e2[:, None]  # noqa: E731
+            return along(r1 * cos_t, r2 * sin_t), along(-r1 * sin_t, r2 * cos_t)
 
-        oa, ob = offset(self.radii_a), offset(self.radii_b)
-        # The rims' outer points: the rim point a quarter turn from the contour point, on the
-        # camera's side (t + 90 deg: (-r1 sin t, r2 cos t), whose dot with w is > 0), flipped to
-        # the far side where that half of the rim projects inside the part: with the camera on
-        # the B side of A's rim plane, A's near half is the outer one (a hem seen from above);
-        # with the camera on the B side of B's rim plane, B's far half.
-        def rim(radii):  # [Pr, 2] -> [N, C, Pr, 3]
-            r1, r2 = radii[:, 0], radii[:, 1]
-            cs = torch.stack((w2 / r2, -w1 / r1), dim=-1)
-            cs = cs / torch.linalg.norm(cs, dim=-1, keepdim=True).clamp(min=1e-12)
-            return (-r1 * cs[..., 1])[..., None] * e1[:, None] + (r2 * cs[..., 0])[..., None] * e2[:, None]
-
+        (oa, rim_a), (ob, rim_b) = contour_and_rim(self.radii_a), contour_and_rim(self.radii_b)
+        # The rims' outer points: the near rim point flipped to the far side where that half of
+        # the rim projects inside the part: with the camera on the B side of A's rim plane, A's
+        # near half is the outer one (a hem seen from above); with the camera on the B side of
+        # B's rim plane, B's far half.
         u = (B - A)[:, None]  # [N, 1, Pr, 3]
         side_a = (u * (self.centers[:, None, :] - A[:, None])).sum(-1, keepdim=True).sign()  # [N, C, Pr, 1]
         side_b = (u * (self.centers[:, None, :] - B[:, None])).sum(-1, keepdim=True).sign()
         A, B = A[:, None], B[:, None]
-        corners = torch.stack((A + oa, A - oa, B + ob, B - ob, A + side_a * rim(self.radii_a),
-                               B - side_b * rim(self.radii_b)), dim=-2)  # [N, C, Pr, 6, 3]
+        corners = torch.stack((A + oa, A - oa, B + ob, B - ob, A + side_a * rim_a, B - side_b * rim_b),
+                              dim=-2)  # [N, C, Pr, 6, 3]
         N, C = corners.shape[:2]
         return corners.reshape(N, C, -1, 3)[:, :, self.line_corners]  # [N, C, lines, 2, 3]
 
