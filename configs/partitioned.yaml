@@ -23,6 +23,7 @@ imaging:
   smooth_sigma: 0.8
   spread_kernel: 5
   spread_sigma: 1.0
+  skin_opening_px: 3
   backend: kornia
 blobs:
   min_area_px: 20

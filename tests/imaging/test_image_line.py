@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from torchmocap.imaging import ImageLine, ImageMaps, ImagingConfig
-from torchmocap.imaging.line import boundary_edges, straight_edge_peak
+from torchmocap.imaging.line import boundary_edges, open_mask, straight_edge_peak
 
 BLUE = (30, 60, 160)  # RGB shirt colour: hue ~226 deg, S ~0.64, I ~0.33
 SKIN = (220, 170, 140)  # hue ~22 deg, S ~0.21, I ~0.69
@@ -135,3 +135,28 @@ def test_config_validation():
         ImagingConfig(backend="ivt")
     with pytest.raises(ValueError, match="skin_hsi"):
         ImagingConfig(skin_hsi=(0.0, 50.0, 0.7, 0.2, 0.0, 1.0))
+
+
+@pytest.mark.parametrize("side", [3, 5])
+def test_skin_opening_matches_opencv_and_removes_thin_lines(side):
+    rng = np.random.default_rng(side)
+    m = (rng.random((2, 40, 50)) < 0.6).astype(np.uint8)
+    m[:, 5:25, 10:30] = 1  # a solid block touching ...
+    m[:, 11:19, 30:50] = 0
+    m[:, 14:16, 30:48] = 1  # ... a 2 px line
+    m[:, 0:6, 0:8] = 1  # a block on the image border
+    want = np.stack([cv2.morphologyEx(x, cv2.MORPH_OPEN, np.ones((side, side), np.uint8)) for x in m])
+    got = open_mask(torch.from_numpy(m).float()[:, None], side)[:, 0].numpy()
+    np.testing.assert_array_equal(got, want)
+    assert (got[:, 5:25, 12:28] == 1).all() and (got[:, 14:16, 34:48] == 0).all()
+
+
+def test_skin_mask_is_opened_in_both_backends():
+    imgs = np.full((2, 40, 60, 3), (90, 110, 100), np.uint8)
+    imgs[:, 10:30, 10:30] = (220, 170, 140)  # a skin square ...
+    imgs[:, 20:22, 30:55] = (220, 170, 140)  # ... with a 2 px skin line attached
+    for backend in ("kornia", "opencv"):
+        skin = ImageLine(ImagingConfig(skin_opening_px=3), backend=backend)(list(imgs)).skin[:, 0]
+        raw = ImageLine(ImagingConfig(skin_opening_px=1), backend=backend)(list(imgs)).skin[:, 0]
+        assert raw[:, 20:22, 35:50].all() and not skin[:, 20:22, 35:50].any(), backend
+        assert skin[:, 12:28, 12:28].all(), backend

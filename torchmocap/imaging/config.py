@@ -62,6 +62,13 @@ class ImagingConfig:
     """Side of the square Gaussian kernel that spreads the binary edge map (paper: 3 x 3 or 5 x 5)."""
     spread_sigma: float = 1.0
     """Standard deviation (px) of the spreading Gaussian."""
+    skin_opening_px: int = 3
+    """Side of the square structuring element of a morphological opening of the skin mask (1:
+    none). The anti-aliased rims of the shirt and of background edges pass the skin interval as
+    1-2 px wide lines; a line that touches the face in one image of the pair and not in the
+    other shifts that image's centroid by pixels, i.e. the triangulated depth by hundreds of mm.
+    The opening removes anything narrower than its side. Odd.
+    """
     backend: str = "kornia"
     """Implementation: "kornia" (torch tensors, any device) or "opencv" (CPU, OpenCV on
     uint8/float32 numpy images, fastest on the CPU). Both give the same maps up to rounding.
@@ -72,6 +79,7 @@ class ImagingConfig:
         _check_interval("skin_hsi", self.skin_hsi)
         _check_odd_kernel("smooth_kernel", self.smooth_kernel)
         _check_odd_kernel("spread_kernel", self.spread_kernel)
+        _check_odd_kernel("skin_opening_px", self.skin_opening_px)
         if not self.smooth_sigma > 0:
             raise ValueError(f"smooth_sigma: must be > 0, got {self.smooth_sigma!r}")
         if not self.spread_sigma > 0:

@@ -1,7 +1,8 @@
 """The image processing line (paper §4, Fig. 7), for both images of the stereo pair at once.
 
 Per image: 3 x 3 Gaussian smoothing -> HSI -> fixed-interval segmentation of the shirt
-(foreground) and of skin -> 1 x 2 gradient of the binary foreground -> spreading with a 3 x 3 or
+(foreground) and of skin (then opened by a 3 x 3 square, ``skin_opening_px``: the anti-aliased
+rims of the shirt and of the background pass the skin interval as thin lines) -> 1 x 2 gradient of the binary foreground -> spreading with a 3 x 3 or
 5 x 5 Gaussian -> gradient map in [0, 1]. The stereo pair travels as one batch ``[C, 3, H, W]``
 (C = 2 cameras, left first), so the kornia backend runs each stage once for both images.
 
@@ -150,6 +151,25 @@ def spread_edges(edges: torch.Tensor, kernel: int, sigma: float) -> torch.Tensor
     return (edges * (1.0 / peak)).clamp_(0.0, 1.0)
 
 
+def open_mask(mask: torch.Tensor, side: int) -> torch.Tensor:
+    """Morphological opening of a binary mask by a ``side x side`` square (1: unchanged).
+
+    Erosion then dilation as max pools of ``-mask`` and ``mask``; the implicit ``-inf`` padding
+    of ``max_pool2d`` makes the image border neither erode nor dilate, as OpenCV's default.
+
+    Args:
+        mask: ``[C, 1, H, W]`` float {0, 1}.
+        side: odd side (px) of the square.
+    Returns:
+        ``[C, 1, H, W]`` float {0, 1}.
+    """
+    if side <= 1:
+        return mask
+    pad = side // 2
+    eroded = -F.max_pool2d(-mask, side, stride=1, padding=pad)
+    return F.max_pool2d(eroded, side, stride=1, padding=pad)
+
+
 def image_maps_kornia(images: ImagesLike, config: ImagingConfig) -> ImageMaps:
     """The image processing line with kornia / torch ops, on the images' device.
 
@@ -166,7 +186,7 @@ def image_maps_kornia(images: ImagesLike, config: ImagingConfig) -> ImageMaps:
         rgb = kornia.filters.gaussian_blur2d(rgb, (k, k), (s, s), border_type="reflect")
     hsi = rgb_to_hsi(rgb)
     shirt = in_interval(hsi, *config.shirt_hsi)
-    skin = in_interval(hsi, *config.skin_hsi)
+    skin = open_mask(in_interval(hsi, *config.skin_hsi), config.skin_opening_px)
     gradient = spread_edges(boundary_edges(shirt), config.spread_kernel, config.spread_sigma)
     return ImageMaps(gradient=gradient, shirt=shirt, skin=skin)
 
@@ -207,6 +227,9 @@ def _image_maps_cv_one(rgb: np.ndarray, config: ImagingConfig):
     hsi[..., 2] = intensity
     shirt = _in_range_cv(hsi, config.shirt_hsi)
     skin = _in_range_cv(hsi, config.skin_hsi)
+    if config.skin_opening_px > 1:
+        side = config.skin_opening_px
+        skin = cv2.morphologyEx(skin, cv2.MORPH_OPEN, np.ones((side, side), np.uint8))
     edges = cv2.morphologyEx(shirt, cv2.MORPH_GRADIENT, _CROSS)  # 4-neighbour boundary, 0/255
     peak = straight_edge_peak(config.spread_kernel, config.spread_sigma)
     grad = edges.astype(np.float32)
