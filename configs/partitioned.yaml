@@ -39,6 +39,7 @@ blobs:
   head_min_area_fraction: 0.5
   max_hand_head_distance_mm: 1200.0
   max_prediction_distance_mm: 350.0
+  row_edge_disparity: true
 cues:
   likelihood: eq6+eq9
   sigma_g: 0.15

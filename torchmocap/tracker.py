@@ -258,7 +258,8 @@ class Tracker(TrackerLikelihood):
             skin = self.skin_background.update(skin, keep_out)
         if self.q is not None and self.frames_since_init >= 5:
             local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
-                                area_factor=(4.0, 2.5, 2.5))  # the face blob includes the neck
+                                area_factor=(4.0, 2.5, 2.5),  # the face blob includes the neck
+                                row_edges=self.config.blobs.row_edge_disparity)
             if bool(local.present.all()):
                 return local
             # the paper's global search and labelling for what the local search missed, kept only
@@ -279,7 +280,8 @@ class Tracker(TrackerLikelihood):
             predicted = torch.zeros(3, 3)
             predicted[0] = guess
             head = local_blobs(skin, self.rig, predicted, radii, active=torch.tensor([True, False, False]),
-                               max_epipolar_px=self.config.blobs.max_epipolar_px, window_factor=3.0)
+                               max_epipolar_px=self.config.blobs.max_epipolar_px, window_factor=3.0,
+                               row_edges=self.config.blobs.row_edge_disparity)
             # hands from the global search only within arm's reach of the shirt's shoulders
             reach = s.upper_arm_length + s.forearm_length + s.hand_length + 150.0
             shoulders = shirt.top_mm[None] + torch.tensor([[s.shoulder_width / 2, 0.0, 0.0],

@@ -7,7 +7,8 @@ import torch
 
 from torchmocap.camera import StereoRig
 from torchmocap.imaging import (BlobConfig, BlobDetector, BlobObservation, Blobs, ImageLine,
-                                detect_blobs, find_blobs, label_blobs, match_blobs)
+                                detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs)
+from torchmocap.imaging.local_blobs import row_edge_disparity
 
 SKIN = (220, 170, 140)
 BACKGROUND = (90, 110, 100)
@@ -193,3 +194,48 @@ def test_labels_follow_predictions_and_previous(rig):
     obs_partial = detector(skin, previous=partial)
     assert obs_partial.present.all()
     assert (obs_partial.positions_mm.double() - turned).norm(dim=-1).max() < 15.0
+
+
+def test_local_blobs_depth_survives_a_hand_touching_the_face_in_one_image(rig):
+    uv = rig.project(TRUTH)
+    f = float(rig.left.K[0, 0])
+    r_face = f * RADII_MM[0] / 2500.0
+    # a hand-sized disc touching the face's side in the right image only
+    touching = (1, float(uv[0, 1, 0]) - r_face - 4.0, float(uv[0, 1, 1]) + 3.0, 6.0)
+    for distractors in ((), (touching,)):
+        imgs, _ = _scene(rig, distractors=distractors)
+        skin = _skin(imgs)
+        robust = local_blobs(skin, rig, TRUTH.float(), RADII_MM)
+        assert robust.present.all()
+        err = (robust.positions_mm.double() - TRUTH).norm(dim=-1)
+        assert err.max() < 15.0, (distractors, err)
+        plain = local_blobs(skin, rig, TRUTH.float(), RADII_MM, row_edges=False)
+        plain_err = (plain.positions_mm[0].double() - TRUTH[0]).norm()
+        if distractors:  # the merged right centroid is pulled ~1.5 px: hundreds of mm in depth
+            assert robust.areas_px[0, 1] > robust.areas_px[0, 0] + 50 and plain_err > 100.0, plain_err
+        else:
+            assert plain_err < 15.0
+
+
+def test_row_edge_disparity_of_a_shifted_ellipse():
+    v, u = np.mgrid[0:60, 0:80] + 0.5
+    def rows(cu):  # an ellipse sampled at pixel centres, centre column cu
+        inside = ((u - cu) / 14.0) ** 2 + ((v - 30.0) / 20.0) ** 2 <= 1.0
+        r = np.flatnonzero(inside.any(1))
+        return r, inside[r].argmax(1), inside.shape[1] - 1 - inside[r][:, ::-1].argmax(1)
+    for shift in (17.0, 17.3, 17.5, 16.8):
+        d = row_edge_disparity(rows(50.0), rows(50.0 - shift), dv=0)
+        assert abs(d - shift) < 0.15, (shift, d)
+    left, right = rows(50.0), rows(50.0 - 17.3)
+    right[1][5:12] -= 9  # an attachment widening 7 of 40 rows on one side
+    assert abs(row_edge_disparity(left, right, dv=0) - 17.3) < 0.2
+    shifted = (right[0] + 2, right[1], right[2])  # the same blob two rows lower in the right image
+    assert abs(row_edge_disparity(left, shifted, dv=2) - 17.3) < 0.2
+
+
+def test_row_edge_disparity_without_a_majority_shift_is_none():
+    v = np.arange(4)
+    left = (v, np.full(4, 20), np.full(4, 30))
+    right = (v, np.array([3, 3, 13, 13]), np.array([13, 13, 23, 23]))  # half shift 17, half 7
+    assert row_edge_disparity(left, right, dv=0) is None
+    assert row_edge_disparity(left, (v[:2], right[1][:2], right[2][:2]), dv=0) is None  # 2 rows

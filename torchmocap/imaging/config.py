@@ -134,6 +134,12 @@ class BlobConfig:
     """With predictions (or a previous observation): a blob is given a label only if it lies within
     this 3D distance (mm) of that label's predicted position.
     """
+    row_edge_disparity: bool = True
+    """Blobs searched near their predictions (``imaging.local_blobs``) are triangulated with the
+    disparity of their row ends (``imaging.row_edge_disparity``: robust to a hand or a line that
+    touches the blob in one image only) from the centroid of the smaller of the two; False: the
+    two centroids, as the paper.
+    """
 
     def __post_init__(self) -> None:
         if not (0 <= self.min_area_px <= self.max_area_px):

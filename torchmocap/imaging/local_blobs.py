@@ -22,8 +22,13 @@ __all__ = ["local_blobs"]
 
 
 def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_area: float = 0.0):
-    """Centroid and area of the skin component nearest ``centre`` in a window, or None (also
-    when that component is smaller than ``min_area`` or larger than ``max_area``)."""
+    """The skin component nearest ``centre`` in a window, or None (also when that component is
+    smaller than ``min_area`` or larger than ``max_area``).
+
+    Returns:
+        ``(centroid_px [2], area_px, rows)`` with ``rows = (v [R], u_first [R], u_last [R])``:
+        the image rows the component covers and its first and last pixel column in each.
+    """
     H, W = mask.shape
     cu, cv_ = int(round(centre[0])), int(round(centre[1]))
     x0, x1 = max(0, cu - half), min(W, cu + half + 1)
@@ -43,12 +48,48 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_ar
     area = float(stats[k, cv2.CC_STAT_AREA])
     if area > max_area or area < min_area:  # merged with skin-coloured background, or a fragment
         return None
-    return cents[k] + np.array([x0, y0]), area
+    component = labels == k
+    v = np.flatnonzero(component.any(1))
+    covered = component[v]
+    u_first = covered.argmax(1)
+    u_last = covered.shape[1] - 1 - covered[:, ::-1].argmax(1)
+    return cents[k] + np.array([x0, y0]), area, (v + y0, u_first + x0, u_last + x0)
+
+
+def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, min_rows: int = 3):
+    """The horizontal shift ``u_left - u_right`` of one blob between the two images, from the
+    first and last column of each of its rows, robust to a part the blob has in one image only.
+
+    A hand, or a skin-coloured rim line, that touches the face in one image and not in the
+    other drags that image's centroid by pixels (~150 mm of depth per pixel at 2.5 m with a
+    110 mm baseline); it changes the row ends of only the rows it touches. The shift is the
+    mean of the row-end differences within ``inlier_px`` of their median, if they are at least
+    half of them.
+
+    Args:
+        rows_left, rows_right: ``(v [R], u_first [R], u_last [R])`` of the blob in each image
+            (``_component_near``).
+        dv: the vertical offset ``v_right - v_left`` of the blob (px, whole), from the rig.
+        inlier_px: row-end differences farther than this from the median are dropped.
+        min_rows: fewer rows in common give None (as does no majority of inliers).
+    Returns:
+        float px, or None.
+    """
+    v_l, first_l, last_l = rows_left
+    v_r, first_r, last_r = rows_right
+    _, i_l, i_r = np.intersect1d(v_l, v_r - dv, return_indices=True)
+    if len(i_l) < min_rows:
+        return None
+    d = np.concatenate((first_l[i_l] - first_r[i_r], last_l[i_l] - last_r[i_r])).astype(np.float64)
+    keep = np.abs(d - np.median(d)) <= inlier_px
+    if 2 * int(keep.sum()) < len(d):  # no majority shift (the median of a two-valued set)
+        return None
+    return float(d[keep].mean())
 
 
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
-                min_area_factor: float = 0.25) -> BlobObservation:
+                min_area_factor: float = 0.25, row_edges: bool = True) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -62,6 +103,9 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             float or one per row (the face blob includes the neck).
         min_area_factor: a component smaller than this times the projected disc is a fragment
             (the anti-aliased rim of a skin-coloured poster, noise), not a face or hand.
+        row_edges: triangulate with the disparity of ``row_edge_disparity`` from the centroid
+            in the image where the blob is smaller (the other image's blob may have merged with
+            something); False: the two centroids.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
@@ -75,7 +119,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     centroids = torch.zeros(3, 2, 2)
     areas = torch.zeros(3, 2)
     area_factors = np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))
-    rows, found_px, found_areas = [], [], []
+    rows, found_px, found_areas, triangulated_px = [], [], [], []
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
         if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
             continue
@@ -89,9 +133,20 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         rows.append(k)
         found_px.append([found[0][0], found[1][0]])
         found_areas.append([found[0][1], found[1][1]])
-    if rows:  # the epipolar check and triangulation of all found pairs in one call each
-        pairs = torch.tensor(np.asarray(found_px), dtype=torch.float64)  # [R, 2 cameras, 2]
-        ok = rig64.epipolar_distance(pairs[:, 0], pairs[:, 1]) <= max_epipolar_px
+        dv = float(uv[k, 1, 1] - uv[k, 0, 1])  # the rig's vertical offset near the prediction
+        shift = row_edge_disparity(found[0][2], found[1][2], int(round(dv))) if row_edges else None
+        if shift is None:
+            triangulated_px.append(found_px[-1])
+        else:
+            left_minus_right = np.array([shift, -dv])
+            if found[0][1] <= found[1][1]:
+                triangulated_px.append([found[0][0], found[0][0] - left_minus_right])
+            else:
+                triangulated_px.append([found[1][0] + left_minus_right, found[1][0]])
+    if rows:  # the epipolar check (on the centroids) and triangulation of all found pairs at once
+        centres = torch.tensor(np.asarray(found_px), dtype=torch.float64)  # [R, 2 cameras, 2]
+        ok = rig64.epipolar_distance(centres[:, 0], centres[:, 1]) <= max_epipolar_px
+        pairs = torch.tensor(np.asarray(triangulated_px), dtype=torch.float64)
         X = rig64.triangulate(pairs[:, 0], pairs[:, 1]).float()
         idx = torch.tensor(rows)[ok]
         positions[idx] = X[ok]
