@@ -29,8 +29,8 @@ from .cues import Likelihood
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
 from .tracker_likelihood import FAST_PATH_TERMS, TrackerLikelihood
-from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, attached_to_shirt,
-                      find_shirt, local_blobs)
+from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, assign_nearest,
+                      attached_to_shirt, find_shirt, local_blobs, matched_blobs)
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
@@ -244,9 +244,9 @@ class Tracker(TrackerLikelihood):
         """The frame's face and hand blob candidates.
 
         Once the particle cloud has settled (5 frames after a (re-)initialisation) each blob is
-        searched near the last estimate's face and hand (``imaging.local_blobs``); a hand lost
-        there may still come from the global search if it lies within ``tracker.blob_gate_mm``
-        of its prediction. At (re-)initialisation the face is searched above the shirt; before
+        searched near the last estimate's face and hand (``imaging.local_blobs``; a hand that
+        finds the face's blob there is dropped); a row missed there may still take a blob of the
+        global search (``_fallback_blobs``). At (re-)initialisation the face is searched above the shirt; before
         that, and for the hands at start-up, the paper's global search and labelling is used.
         """
         s = self.model.subject
@@ -260,19 +260,12 @@ class Tracker(TrackerLikelihood):
             local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
                                 area_factor=(4.0, 2.5, 2.5),  # the face blob includes the neck
                                 row_edges=self.config.blobs.row_edge_disparity)
+            # a hand searched where the face is has found the face, not the hand
+            on_face = (local.centroids_px[1:] - local.centroids_px[0]).abs().amax((-1, -2)) < 0.5
+            local = local.only(local.present & ~torch.cat((torch.tensor([False]), on_face & local.present[0])))
             if bool(local.present.all()):
                 return local
-            # the paper's global search and labelling for what the local search missed, kept only
-            # where plausible (a wrongly folded arm's predicted hand is no guide to the real one)
-            fallback = self._gate_blobs(self.blob_detector(skin, None, None), predicted)
-            # a blob the local search has already given a row (the face taken as a hand) is not reused
-            d = torch.cdist(fallback.positions_mm, local.positions_mm)  # [3, 3]
-            taken = ((d < 150.0) & local.present[None, :]).any(-1)
-            # nor is a "hand" where the face should be
-            near_face = torch.linalg.norm(fallback.positions_mm - predicted[0], dim=-1) < 200.0
-            taken |= near_face & torch.tensor([False, True, True])
-            fallback = fallback.only(fallback.present & ~taken)
-            return _merge_blobs(local, fallback)
+            return _merge_blobs(local, self._fallback_blobs(skin, predicted, local))
         blobs = self.blob_detector(skin, self.last_blobs, None)
         if shirt is not None:  # the face just above the shirt's top, whatever global labelling said
             face = self.model.spec.blob_points[0].offset(s)  # head frame: x forward, z up
@@ -301,19 +294,31 @@ class Tracker(TrackerLikelihood):
         d2 = (u - uv[..., 0, None, None]) ** 2 + (v - uv[..., 1, None, None]) ** 2  # [3, C, H, W]
         return (d2 < (2.5 * r[..., None, None]) ** 2).any(0)[:, None]
 
-    def _gate_blobs(self, blobs: BlobObservation, predicted: torch.Tensor) -> BlobObservation:
-        """Drop implausible blobs (mislabels, distractors): a face farther than
-        ``tracker.blob_gate_mm`` from the predicted one, a hand out of reach of the estimate's
-        shoulder on its side. The hands are gated by reach, not by their predicted positions,
-        so that a hand blob can pull a wrongly folded arm back."""
+    def _fallback_blobs(self, skin: torch.Tensor, predicted: torch.Tensor, local: BlobObservation) -> BlobObservation:
+        """The rows the local search missed, from every blob matched over the whole image.
+
+        A missing row may take a matched blob (``imaging.assign_nearest``: the most rows, then
+        the nearest to their predictions) that is plausible for it: the face within
+        ``tracker.blob_gate_mm`` of its prediction; a hand within arm's reach of the estimate's
+        shoulder on its side and not where the face should be (200 mm). The hands are gated by
+        reach, not by their predictions, so that a hand blob can pull a wrongly folded arm back.
+        No row takes a blob within 150 mm of one the local search has found.
+        """
         s = self.model.subject
-        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 100.0
+        blobs = matched_blobs(skin, self.rig, self.config.blobs)
+        if len(blobs) == 0:
+            return BlobObservation.missing()
+        X = blobs.positions_mm.to(torch.float32)
         kp = self.model.keypoints(self.last_estimate[None].to(self.device))[0].cpu()
         names = self.model.keypoint_names
         anchors = torch.stack((predicted[0], kp[names.index("left_shoulder")], kp[names.index("right_shoulder")]))
+        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 100.0
         limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
-        far = torch.linalg.norm(blobs.positions_mm - anchors, dim=-1) > limits
-        return blobs.only(blobs.present & ~far)
+        allowed = torch.cdist(anchors, X) <= limits[:, None]  # [3, K]
+        allowed[1:] &= torch.linalg.norm(X - predicted[0], dim=-1) >= 200.0
+        taken = ((torch.cdist(X, local.positions_mm) < 150.0) & local.present[None, :]).any(-1)  # [K]
+        allowed &= ~taken[None, :] & ~local.present[:, None]
+        return blobs.labelled(assign_nearest(X, predicted, allowed))
 
     def step(self, left: np.ndarray | None, right: np.ndarray | None, index: int = 0,
              time_s: float | None = None) -> FrameResult:

@@ -7,7 +7,7 @@ import torch
 
 from torchmocap.camera import StereoRig
 from torchmocap.imaging import (BlobConfig, BlobDetector, BlobObservation, Blobs, ImageLine,
-                                detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs)
+                                assign_nearest, detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs)
 from torchmocap.imaging.local_blobs import row_edge_disparity
 
 SKIN = (220, 170, 140)
@@ -239,3 +239,23 @@ def test_row_edge_disparity_without_a_majority_shift_is_none():
     right = (v, np.array([3, 3, 13, 13]), np.array([13, 13, 23, 23]))  # half shift 17, half 7
     assert row_edge_disparity(left, right, dv=0) is None
     assert row_edge_disparity(left, (v[:2], right[1][:2], right[2][:2]), dv=0) is None  # 2 rows
+
+
+def test_assign_nearest_against_a_loop_over_assignments():
+    import itertools
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        K = int(rng.integers(0, 6))
+        X = torch.from_numpy(rng.normal(0, 300, (K, 3)))
+        P = torch.from_numpy(rng.normal(0, 300, (3, 3)))
+        allowed = torch.from_numpy(rng.random((3, K)) < 0.6)
+        best, best_key = None, None
+        for a in itertools.product(range(-1, K), repeat=3):
+            used = [x for x in a if x >= 0]
+            if len(used) != len(set(used)) or any(x >= 0 and not allowed[r, x] for r, x in enumerate(a)):
+                continue
+            key = (-len(used), sum(float((P[r] - X[x]).norm()) for r, x in enumerate(a) if x >= 0))
+            if best_key is None or key < best_key:
+                best, best_key = a, key
+        got = assign_nearest(X, P, allowed)
+        assert tuple(got.tolist()) == best, (trial, got, best)

@@ -6,8 +6,8 @@ gradient map of the shirt silhouette and the shirt and skin masks;
 labels the head and hand blobs. See the modules for definitions.
 """
 
-from .blobs import (BLOB_NAMES, BlobDetector, BlobObservation, Blobs, detect_blobs, find_blobs,
-                    label_blobs, match_blobs)
+from .blobs import (BLOB_NAMES, BlobDetector, BlobObservation, Blobs, MatchedBlobs, assign_nearest, detect_blobs,
+                    find_blobs, label_blobs, match_blobs, matched_blobs)
 from .config import BlobConfig, ImagingConfig
 from .hsi import in_interval, rgb_to_hsi
 from .line import ImageLine, ImageMaps
@@ -17,5 +17,5 @@ from .skin_background import SkinBackground
 
 __all__ = ["ShirtAnchor", "SkinBackground", "attached_to_shirt", "find_shirt", "local_blobs",
     "BLOB_NAMES", "BlobConfig", "BlobDetector", "BlobObservation", "Blobs", "ImageLine", "ImageMaps",
-    "ImagingConfig", "detect_blobs", "find_blobs", "in_interval", "label_blobs", "match_blobs", "rgb_to_hsi",
+    "ImagingConfig", "MatchedBlobs", "assign_nearest", "detect_blobs", "matched_blobs", "find_blobs", "in_interval", "label_blobs", "match_blobs", "rgb_to_hsi",
 ]

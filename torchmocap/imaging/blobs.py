@@ -33,7 +33,8 @@ import torch
 from .config import BlobConfig
 
 __all__ = ["BLOB_NAMES", "HEAD", "LEFT_HAND", "RIGHT_HAND", "BlobObservation", "Blobs",
-           "find_blobs", "match_blobs", "label_blobs", "detect_blobs", "BlobDetector"]
+           "MatchedBlobs", "find_blobs", "match_blobs", "matched_blobs", "label_blobs", "assign_nearest",
+           "detect_blobs", "BlobDetector"]
 
 BLOB_NAMES = ("head", "left_hand", "right_hand")
 """Row order of every per-blob tensor in :class:`BlobObservation`."""
@@ -284,6 +285,71 @@ def label_blobs(X_mm: torch.Tensor, uv_left: torch.Tensor, areas_px: torch.Tenso
     return best
 
 
+@dataclass(frozen=True)
+class MatchedBlobs:
+    """Every blob matched across the stereo pair, unlabelled (K of them).
+
+    Attributes:
+        positions_mm: ``[K, 3]`` float64 triangulated centroids (left camera frame, mm).
+        centroids_px: ``[K, 2, 2]`` float64 (blob, camera, uv) centroids.
+        areas_px: ``[K, 2]`` float64 (blob, camera) areas.
+    """
+
+    positions_mm: torch.Tensor
+    centroids_px: torch.Tensor
+    areas_px: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.positions_mm.shape[0]
+
+    def labelled(self, labels: torch.Tensor) -> BlobObservation:
+        """The :class:`BlobObservation` of ``labels [3]`` (index into the K blobs, -1 = missing)."""
+        present = labels >= 0
+        if len(self) == 0:
+            return BlobObservation.missing()
+        k = labels.clamp(min=0)
+        keep = present.to(torch.float64)
+        return BlobObservation((self.positions_mm[k] * keep[:, None]).to(torch.float32), present,
+                               (self.centroids_px[k] * keep[:, None, None]).to(torch.float32),
+                               (self.areas_px[k] * keep[:, None]).to(torch.float32))
+
+
+def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
+    """Find the blobs of both skin masks ``[2, 1, H, W]``, match and triangulate them."""
+    if skin.shape[0] != 2:
+        raise ValueError(f"detect_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
+    rig = rig.to(device="cpu", dtype=torch.float64)
+    left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
+    il, ir, X = match_blobs(left, right, rig, config)
+    return MatchedBlobs(X, torch.stack((left.centroids_px[il], right.centroids_px[ir]), dim=1),
+                        torch.stack((left.areas_px[il], right.areas_px[ir]), dim=1))
+
+
+_UNLABELLED = 1e6  # cost of a label left missing: larger than any sum of distances
+
+
+def assign_nearest(positions_mm: torch.Tensor, predicted_mm: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """The injective labelling of K blobs that gives the most labels a blob, then has the least
+    total distance to the labels' predictions, using only ``allowed`` pairs.
+
+    Args:
+        positions_mm: ``[K, 3]`` blobs.
+        predicted_mm: ``[3, 3]`` predicted head, left hand, right hand.
+        allowed: ``[3, K]`` bool, which blob each label may take.
+    Returns:
+        ``[3]`` long, index into the K blobs; -1 = missing.
+    """
+    K = positions_mm.shape[0]
+    if K == 0:
+        return torch.full((3,), -1, dtype=torch.long)
+    dist = torch.cdist(predicted_mm.to(torch.float64), positions_mm.to(torch.float64))  # [3, K]
+    cost = torch.where(allowed, dist, torch.full_like(dist, float("inf")))
+    A = _assignments(K)  # [nA, 3]
+    lab = torch.arange(3)
+    per = torch.where(A >= 0, cost[lab, A.clamp(min=0)], torch.full(A.shape, _UNLABELLED, dtype=torch.float64))
+    return A[torch.argmin(per.sum(-1))].clone()
+
+
 def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
                  previous: BlobObservation | None = None,
                  predicted_mm: torch.Tensor | None = None) -> BlobObservation:
@@ -301,31 +367,14 @@ def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
     Returns:
         :class:`BlobObservation` (CPU tensors).
     """
-    if skin.shape[0] != 2:
-        raise ValueError(f"detect_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
-    rig = rig.to(device="cpu", dtype=torch.float64)
-    left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
-    il, ir, X = match_blobs(left, right, rig, config)
-    uv_l, uv_r = left.centroids_px[il], right.centroids_px[ir]  # [K, 2]
-    a_l, a_r = left.areas_px[il], right.areas_px[ir]  # [K]
+    blobs = matched_blobs(skin, rig, config)
     pred, valid = None, None
     if predicted_mm is not None:
         pred = torch.as_tensor(predicted_mm).detach().cpu().to(torch.float64)
     elif previous is not None and bool(previous.present.any()):
         pred, valid = previous.positions_mm.detach().cpu().to(torch.float64), previous.present.cpu()
-    labels = label_blobs(X, uv_l, 0.5 * (a_l + a_r), config, pred, valid)  # [3]
-    present = labels >= 0
-    k = labels.clamp(min=0)
-    keep = present[:, None].to(torch.float64)
-    if X.shape[0] == 0:  # nothing matched: gather from a dummy row of zeros
-        X, uv_l, uv_r = torch.zeros(1, 3, dtype=torch.float64), torch.zeros(1, 2, dtype=torch.float64), \
-            torch.zeros(1, 2, dtype=torch.float64)
-        a_l, a_r = torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64)
-    positions = X[k] * keep
-    centroids = torch.stack((uv_l[k], uv_r[k]), dim=1) * keep[:, :, None]  # [3, 2, 2]
-    areas = torch.stack((a_l[k], a_r[k]), dim=1) * keep  # [3, 2]
-    return BlobObservation(positions.to(torch.float32), present, centroids.to(torch.float32),
-                           areas.to(torch.float32))
+    labels = label_blobs(blobs.positions_mm, blobs.centroids_px[:, 0], blobs.areas_px.mean(-1), config, pred, valid)
+    return blobs.labelled(labels)
 
 
 class BlobDetector:
