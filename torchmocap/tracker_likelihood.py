@@ -38,7 +38,7 @@ class TrackerLikelihood:
         """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
         m, b = self.model, self.config.body
         groups = [
-            ([n for n in m.dof_names if n.startswith(("root_", "neck_"))], ("torso",), 0),
+            ([n for n in m.dof_names if n.startswith(("root_", "neck_"))], ("waist", "torso"), 0),
             ([n for n in m.dof_names if n.startswith("left_") and not n.startswith(("left_hip", "left_knee"))],
              ("left_upper_arm", "left_forearm"), 1),
             ([n for n in m.dof_names if n.startswith("right_") and not n.startswith(("right_hip", "right_knee"))],

@@ -115,7 +115,7 @@ def test_spacing_and_static_shapes():
     e = sampler(model.forward(q).link_poses, with_normals=True)
     assert e.uv.shape == (3, 2, sampler.num_points, 2) and e.valid.shape == (3, 2, sampler.num_points)
     assert e.part_index.shape == (sampler.num_points,)
-    assert sampler.caps_sampled == [("torso", "a")]  # the shirt's hem
+    assert sampler.caps_sampled == [("waist", "a")]  # the shirt's hem
     start = 0
     for n in sampler.points_per_line:  # contour lines, then the hem's chord
         line = e.uv[1, 0, start:start + n]

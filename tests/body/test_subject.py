@@ -35,3 +35,10 @@ def test_not_a_mapping(tmp_path):
     path.write_text("- 1\n- 2\n")
     with pytest.raises(SubjectError, match="mapping"):
         load_subject(path)
+
+
+def test_scaling_a_subject_scales_lengths_not_ratios():
+    s = SubjectMeasurements(torso_length=500.0, hem_width_ratio=0.8)
+    t = s.scaled(1.1)
+    assert t.torso_length == pytest.approx(550.0) and t.waist_height == pytest.approx(1.1 * s.waist_height)
+    assert t.hem_width_ratio == 0.8

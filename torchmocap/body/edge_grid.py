@@ -14,8 +14,8 @@ only to read the spread gradient map. ``EdgeGrid`` computes the same points as
   zeros) the parts with the same number of lines and similar lengths share a
   ``[parts, rows, L K + 1]`` block GEMM, their shorter point lists padded to the group's longest
   with rows that pick a constant "far" knot outside the image (read 0, never counted). For the
-  upper body: the torso (two contour lines and the hem), and the four arm parts (39-44 points a
-  line, 4% padding): ~5x fewer GEMM flops than the dense matrix.
+  upper body: the waist (two contour lines and the hem), the torso, and the four arm parts
+  (39-44 points a line, 4% padding): ~5x fewer GEMM flops than the dense matrix.
 
 Lines with an end behind a camera are moved far outside the image as well. It computes no
 gradients (in-place, fused ops); the reference path ``SilhouetteEdges`` + ``cues.sample_map`` is

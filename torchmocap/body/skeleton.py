@@ -173,12 +173,16 @@ def _leg_keypoints(side: str) -> tuple[Keypoint, ...]:
 
 _ORIGIN: Offset = lambda s: (0.0, 0.0, 0.0)  # noqa: E731
 
-# the torso's shirt reaches from its hem, a little below the pelvis joint, to the shoulders;
-# the hem is a silhouette edge across the torso (a cap)
-_TORSO = Primitive("torso", "pelvis", lambda s: (0.0, 0.0, -s.shirt_hem_below_pelvis),
+# the torso's shirt reaches from its hem, a little below the pelvis joint, to the shoulders; it
+# narrows from the waist down to the hem, and the hem is a silhouette edge across it (a cap)
+_WAIST = Primitive("waist", "pelvis", lambda s: (0.0, 0.0, -s.shirt_hem_below_pelvis),
+                   lambda s: (0.0, 0.0, s.waist_height),
+                   lambda s: (s.hem_width_ratio * s.torso_radius, s.hem_width_ratio * s.torso_depth_radius),
+                   lambda s: (s.torso_radius, s.torso_depth_radius), (0, 1, 0), "shirt", caps=("a",))
+_TORSO = Primitive("torso", "pelvis", lambda s: (0.0, 0.0, s.waist_height),
                    lambda s: (0.0, 0.0, s.torso_length),
                    lambda s: (s.torso_radius, s.torso_depth_radius),
-                   lambda s: (s.torso_radius, s.torso_depth_radius), (0, 1, 0), "shirt", caps=("a",))
+                   lambda s: (s.torso_radius, s.torso_depth_radius), (0, 1, 0), "shirt")
 _HEAD = Primitive("head", "head", lambda s: (0.0, 0.0, s.neck_to_head), lambda s: (0.0, 0.0, s.neck_to_head),
                   lambda s: (s.head_radius,) * 2, lambda s: (s.head_radius,) * 2, (0, 1, 0), "skin", "sphere")
 
@@ -225,7 +229,7 @@ UPPER_BODY_17 = SkeletonSpec(
     "upper17",
     (_root_segment(), _NECK, *_arm_segments("left"), *_arm_segments("right")),
     _UPPER_KEYPOINTS,
-    (_TORSO, *_arm_primitives("left"), *_arm_primitives("right"), _HEAD),
+    (_WAIST, _TORSO, *_arm_primitives("left"), *_arm_primitives("right"), _HEAD),
     _BLOB_POINTS,
 )
 

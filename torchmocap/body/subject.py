@@ -15,6 +15,10 @@ class SubjectError(ValueError):
     """``subject.yaml`` is unreadable, has an unknown key or an impossible value."""
 
 
+RATIOS = ("hem_width_ratio",)
+"""The measurements that are ratios, not lengths in mm."""
+
+
 @dataclass(frozen=True)
 class SubjectMeasurements:
     """Body measurements of the tracked person (mm). Defaults: an average adult."""
@@ -38,6 +42,11 @@ class SubjectMeasurements:
     """Half depth of the torso (front-back); the torso is an elliptic cylinder."""
     shirt_hem_below_pelvis: float = 30.0
     """How far the shirt reaches below the pelvis joint (its hem is an edge the tracker uses)."""
+    waist_height: float = 80.0
+    """Height above the pelvis joint below which the shirt narrows toward its hem."""
+    hem_width_ratio: float = 0.82
+    """Half width (and depth) of the shirt at its hem over ``torso_radius`` (and
+    ``torso_depth_radius``): a shirt hangs narrower over the hips than over the chest."""
     upper_arm_radius: float = 50.0
     forearm_radius: float = 40.0
     hand_radius: float = 45.0
@@ -52,11 +61,12 @@ class SubjectMeasurements:
         for f in fields(self):
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-                raise SubjectError(f"subject measurement '{f.name}' must be a positive finite number of mm, got {value!r}")
+                unit = "" if f.name in RATIOS else " of mm"
+                raise SubjectError(f"subject measurement '{f.name}' must be a positive finite number{unit}, got {value!r}")
 
     def scaled(self, factor: float) -> "SubjectMeasurements":
-        """All measurements multiplied by ``factor`` (a taller or shorter person)."""
-        return SubjectMeasurements(**{k: v * factor for k, v in asdict(self).items()})
+        """All lengths multiplied by ``factor`` (a taller or shorter person); ratios stay."""
+        return SubjectMeasurements(**{k: v if k in RATIOS else v * factor for k, v in asdict(self).items()})
 
     def to_dict(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
