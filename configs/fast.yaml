@@ -77,6 +77,8 @@ tracker:
   lost_confidence: 0.2
   lost_frames: 15
   blob_gate_mm: 400.0
+  adaptive_noise_mm: 0.0
+  adaptive_noise_max: 3.0
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true

@@ -36,16 +36,17 @@ def one_thread():
     torch.set_num_threads(n)
 
 
-def _cfg(particles, seed=0, init_frames=None):
+def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
     cfg = replace_path(TrackConfig(), "filter.particles", particles)
+    cfg = replace_path(cfg, "tracker.adaptive_noise_mm", adaptive_noise_mm)
     if init_frames is not None:  # a short search phase: reach tracking within a few frames
         cfg = replace_path(cfg, "tracker.init_frames", init_frames)
     cfg = replace_path(cfg, "tracker.chunk_particles", 16)  # the Tracker's own chunks must not split rows
     return replace_path(replace_path(cfg, "tracker.device", "cpu"), "tracker.seed", seed)
 
 
-def _tracker(seq, particles, seed=0, init_frames=None):
-    tracker = Tracker(_cfg(particles, seed, init_frames), seq.rig, seq.subject, seq.fps)
+def _tracker(seq, particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
+    tracker = Tracker(_cfg(particles, seed, init_frames, adaptive_noise_mm), seq.rig, seq.subject, seq.fps)
     # BatchTracker evaluates the reference likelihood path (its maps are per sequence); the
     # serial tracker it is compared with draw for draw must too: the fast path's values agree
     # to ~1e-5, enough to flip a resampling draw now and then
@@ -58,12 +59,21 @@ def _errors(results, seq):
     return per_frame_error_mm(est, seq.truth_joints_mm[:len(results)])
 
 
-def test_one_sequence_reproduces_the_tracker(scenes):
+@pytest.mark.parametrize("amplified", [False, True])
+def test_one_sequence_reproduces_the_tracker(scenes, amplified):
     """S = 1 draws the same random numbers in the same order as Tracker.step: same particles,
-    estimates and states, through initialisation, the switch to tracking and a missing frame."""
+    estimates and states, through initialisation, the switch to tracking and a missing frame
+    (and with a per-DOF adaptive amplification, here a fixed one: the tiny scene's hands are
+    too small to be found)."""
     seq = scenes["wave"]
     frames = list(seq.frames(0, 12))
-    serial, batch = _tracker(seq, 80, init_frames=6), BatchTracker([_tracker(seq, 80, init_frames=6)])
+    mm = 150.0 if amplified else 0.0
+    serial = _tracker(seq, 80, init_frames=6, adaptive_noise_mm=mm)
+    lead = _tracker(seq, 80, init_frames=6, adaptive_noise_mm=mm)
+    if amplified:
+        for t in (serial, lead):
+            t._adaptive_amplification = lambda blobs: torch.linspace(1.0, 3.0, t.model.D)
+    batch = BatchTracker([lead])
     for f in frames:
         left, right = (None, None) if f.index == 3 else (f.left, f.right)
         a = serial.step(left, right, f.index, f.time_s)

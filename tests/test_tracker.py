@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import torch
 import pytest
 
 from torchmocap.config import TrackConfig, replace_path
@@ -161,3 +162,25 @@ def test_split_particles_gives_equal_blocks_within_the_chunk():
     assert [len(p) for p in split_particles(q, 300)] == [250, 250, 250, 250]
     assert len(split_particles(q, 0)) == 1 and len(split_particles(q, 1000)) == 1
     assert torch.equal(torch.cat(split_particles(q, 333)), q)
+
+
+def test_adaptive_noise_amplifies_each_arm_by_its_hand_blob_distance():
+    from torchmocap.camera import StereoRig
+    from torchmocap.imaging import BlobObservation
+
+    cfg = replace_path(replace_path(TrackConfig(), "tracker.adaptive_noise_mm", 150.0), "filter.amplification", 1.5)
+    tracker = Tracker(cfg, StereoRig.paper_default(320, 240))
+    assert tracker._adaptive_amplification(BlobObservation.missing()) == 1.5  # no estimate yet
+    tracker.last_estimate = tracker.model.rest_pose.clone()
+    predicted = tracker._predicted_blob_points().double()
+    offsets = torch.tensor([[0.0, 0.0, 600.0], [0.0, 300.0, 0.0], [0.0, 0.0, 900.0]], dtype=torch.float64)
+    blobs = BlobObservation((predicted + offsets).float(), torch.tensor([True, True, True]),
+                            torch.zeros(3, 2, 2), torch.zeros(3, 2))
+    amp = tracker._adaptive_amplification(blobs)
+    names = tracker.model.dof_names
+    for i, name in enumerate(names):
+        want = 1.5 * (2.0 if name.startswith("left_") else 3.0 if name.startswith("right_") else 1.0)  # 300/150; 900/150 capped at 3
+        assert float(amp[i]) == pytest.approx(want), name
+    missing_right = BlobObservation(blobs.positions_mm, torch.tensor([True, True, False]), blobs.centroids_px, blobs.areas_px)
+    amp = tracker._adaptive_amplification(missing_right)
+    assert float(amp[names.index("right_elbow")]) == pytest.approx(1.5)

@@ -203,7 +203,11 @@ class BatchTracker:
             amp = lead.config.tracker.init_amplification
             result = lead.init_filter.step(q, log_w, log_likelihood, self.generator, amplification=amp)
         else:
-            result = lead.filter.step(q, log_w, log_likelihood, self.generator)
+            amp = None
+            if lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its own blobs
+                amp = torch.stack([torch.as_tensor(self.trackers[s]._adaptive_amplification(b), dtype=q.dtype,
+                                                   device=self.device).expand(D) for s, b in zip(rows, blobs)])[:, None]
+            result = lead.filter.step(q, log_w, log_likelihood, self.generator, amplification=amp)
         if whole:
             self.q, self.log_w = result.q, result.log_w
         else:

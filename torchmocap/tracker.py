@@ -34,6 +34,8 @@ from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, Ski
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
+ARM_JOINTS = ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")
+
 STAGES = ("imaging", "blobs", "filter", "estimate")
 
 
@@ -205,6 +207,20 @@ class Tracker(TrackerLikelihood):
         poses = self.model.link_poses(self.last_estimate[None].to(self.device))
         return self.model.blob_points_from_links(poses)[0].cpu()
 
+    def _adaptive_amplification(self, blobs: BlobObservation) -> float | torch.Tensor:
+        """``[D]`` per-DOF noise amplification of this frame (``tracker.adaptive_noise_mm``), or
+        the filter's scalar when off: each arm's DOFs by its hand blob's distance from the last
+        estimate's hand."""
+        t, base = self.config.tracker, self.filter.cfg.amplification
+        if t.adaptive_noise_mm <= 0 or self.last_estimate is None:
+            return base
+        distance = torch.linalg.norm(blobs.positions_mm - self._predicted_blob_points(), dim=-1)  # [3]
+        gain = (distance / t.adaptive_noise_mm).clamp(1.0, t.adaptive_noise_max) * blobs.present + ~blobs.present
+        amp = torch.full((self.model.D,), float(base))
+        for row, side in ((1, "left"), (2, "right")):  # two arms, four DOFs each: not the hot path
+            amp[[self.model.dof_names.index(f"{side}_{j}") for j in ARM_JOINTS]] *= gain[row]
+        return amp.to(self.device)
+
     def _learn_colors(self, left: np.ndarray) -> None:
         """Replace the image line's colour intervals by ones learned from this (left) image
         (``colors.learn_colors``, automatic mode). A learned shirt hue range that misses the
@@ -359,7 +375,8 @@ class Tracker(TrackerLikelihood):
                                       f.lower, f.upper, self.generator, amplification=f.cfg.amplification,
                                       resampling=f.cfg.resampling, estimate=f.cfg.estimate)
         else:
-            result = self.filter.step(self.q, self.log_w, fn, self.generator)
+            result = self.filter.step(self.q, self.log_w, fn, self.generator,
+                                      amplification=self._adaptive_amplification(blobs))
         self.q, self.log_w = result.q, result.log_w
         if self.device.type == "cuda":
             torch.cuda.synchronize()

@@ -36,6 +36,12 @@ class TrackerConfig:
     """Consecutive low-confidence frames after which the track is re-initialised."""
     blob_gate_mm: float = 400.0
     """A blob farther than this from the prediction of a confident track is treated as missing."""
+    adaptive_noise_mm: float = 0.0
+    """0: off. Otherwise an arm's motion noise is amplified, for the frame, by its hand blob's
+    distance from the last estimate's hand over this (clamped to [1, ``adaptive_noise_max``]):
+    a fast arm swing leaves the particles behind, and the blob says how far."""
+    adaptive_noise_max: float = 3.0
+    """Upper bound of the adaptive amplification."""
     upright_sigma_rad: float = 0.2
     """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
     The silhouette barely changes when the torso leans toward the camera, so without a prior the
@@ -83,7 +89,7 @@ class TrackerConfig:
 
         _choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
-                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad"):
+                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad", "adaptive_noise_max"):
             _positive(f"tracker.{key}", getattr(self, key))
         for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_points"):
             value = getattr(self, key)
