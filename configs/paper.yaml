@@ -1,6 +1,7 @@
 # The paper's settings (Azad et al.): Eq. 6 + Eq. 9 (= Eq. 10), N = 1000, plain Condensation,
-# with our start-up steps (skin colour learned from the first frame, skin-coloured background
-# learned over time, blobs searched near the estimate). These equal TrackConfig's defaults.
+# with our additions to the image and blob steps (skin colour learned from the first frame,
+# skin-coloured background learned over time, the skin mask opened, blobs searched near the
+# estimate and triangulated from their row ends). These equal TrackConfig's defaults.
 body:
   kind: upper17
   edge_spacing_px: 1.0
@@ -75,6 +76,8 @@ tracker:
   lost_confidence: 0.2
   lost_frames: 15
   blob_gate_mm: 400.0
+  adaptive_noise_mm: 0.0
+  adaptive_noise_max: 3.0
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true

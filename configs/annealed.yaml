@@ -1,0 +1,90 @@
+# Ours, the most accurate: the paper preset with an annealed particle filter (Deutscher, Blake
+# & Reid 2000; the paper's §6 names it as future work): 3 layers a frame, the first with 1.5
+# times the motion noise, each later one with 1/sqrt(2) of the one before, each resampling
+# with an exponent chosen for a 50% survival rate; still N = 1000 particles and Eq. 10, at
+# about 3 times the paper preset's filter time. And each arm's noise amplified by its hand
+# blob's distance from the last estimate / 150 mm (at most 3x), for fast arm swings.
+body:
+  kind: upper17
+  edge_spacing_px: 1.0
+  min_distance_mm: 1500.0
+  fk: fused
+imaging:
+  shirt_hsi:
+  - 200.0
+  - 250.0
+  - 0.35
+  - 1.0
+  - 0.08
+  - 0.95
+  skin_hsi:
+  - 345.0
+  - 34.0
+  - 0.15
+  - 0.42
+  - 0.2
+  - 0.98
+  smooth_kernel: 3
+  smooth_sigma: 0.8
+  spread_kernel: 5
+  spread_sigma: 1.0
+  skin_opening_px: 3
+  backend: kornia
+blobs:
+  min_area_px: 20
+  max_area_px: 6000
+  max_aspect: 3.5
+  connectivity: 8
+  max_candidates: 6
+  max_epipolar_px: 4.0
+  max_size_ratio: 2.0
+  max_aspect_ratio_change: 2.0
+  min_depth_mm: 500.0
+  max_depth_mm: 6000.0
+  head_min_area_fraction: 0.5
+  max_hand_head_distance_mm: 1200.0
+  max_prediction_distance_mm: 350.0
+  row_edge_disparity: true
+cues:
+  likelihood: eq6+eq9
+  sigma_g: 0.15
+  sigma_r: 0.15
+  sigma_d_mm: 60.0
+  blob_depth_weight: 1.0
+  sigma_search_px: 1.0
+  search_px: 5
+  mu_px: 5.0
+  edge_threshold: 0.5
+  sample_mode: bilinear
+  per_camera: true
+filter:
+  particles: 1000
+  amplification: 1.5
+  annealing_layers: 3
+  survival_rate: 0.5
+  noise_decay: 0.7071067811865476
+  estimate: above_mean
+  resampling: systematic
+tracker:
+  device: auto
+  seed: 0
+  reference_fps: 30.0
+  noise_scale: 1.0
+  init_frames: 20
+  init_amplification: 2.0
+  init_annealing_layers: 3
+  init_position_sigma_mm: 120.0
+  init_yaw_sigma_rad: 0.6
+  lost_confidence: 0.2
+  lost_frames: 15
+  blob_gate_mm: 400.0
+  adaptive_noise_mm: 150.0
+  adaptive_noise_max: 3.0
+  upright_sigma_rad: 0.2
+  learn_colors: true
+  skin_background: true
+  blobs_attached_to_shirt: true
+  partitioned: false
+  chunk_particles: 500
+  fast_chunk_points: 1100000
+  compile: false
