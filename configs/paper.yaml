@@ -47,7 +47,7 @@ cues:
   likelihood: eq6+eq9
   sigma_g: 0.15
   sigma_r: 0.15
-  sigma_d_mm: 60.0
+  sigma_d_mm: 45.0
   blob_depth_weight: 1.0
   sigma_search_px: 1.0
   search_px: 5

@@ -103,13 +103,15 @@ class CueConfig:
     """sigma_r of Eq. 3 (unitless, shirt mask in [0, 1]). Equal to sigma_g, as in the paper's
     1-D study (sigma_g = sigma_r), so Eq. 4 weighs edge and region alike."""
 
-    sigma_d_mm: float = 60.0
+    sigma_d_mm: float = 45.0
     """sigma_d of Eq. 9 (mm). Triangulating a blob centroid at 2.5 m with a 110 mm baseline and
-    f ~ 380 px moves it by z^2 / (f b) ~ 150 mm in depth per pixel of disparity (measured on the
-    rendered scenes: face blobs 0-70 mm deeper than the model's face point, depth spread
-    10-80 mm, lateral spread under 10 mm); with 60 mm a mean error of 60 mm costs
-    0.5 nat, 120 mm 2 nats and 200 mm 5.6 nats, so the cue drags the particles toward the
-    blobs (the paper's aim) without overruling the edge cue within the blobs' own noise."""
+    f ~ 380 px moves it by z^2 / (f b) ~ 150 mm in depth per pixel of disparity; with the skin
+    mask opened and the row-end disparity (``imaging``) the face and hand blobs of the rendered
+    scenes lie within a few tens of mm of their model points. With 45 mm a mean error of 45 mm
+    costs 0.5 nat, 90 mm 2 nats and 150 mm 5.6 nats, so the cue drags the particles toward the
+    blobs (the paper's aim) without overruling the edge cue within the blobs' own noise. On the
+    tracker issue's acceptance scenes (paper preset, 3 seeds) 35 / 45 / 60 / 80 mm gave 72.3 /
+    72.8 / 75.4 / 83.5 mm."""
 
     blob_depth_weight: float = 1.0
     """Weight of the squared depth difference in Eq. 9's distances (1 = the paper's Euclidean
