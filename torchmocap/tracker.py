@@ -262,8 +262,9 @@ class Tracker(TrackerLikelihood):
         Once the particle cloud has settled (5 frames after a (re-)initialisation) each blob is
         searched near the last estimate's face and hand (``imaging.local_blobs``; a hand that
         finds the face's blob there is dropped); a row missed there may still take a blob of the
-        global search (``_fallback_blobs``). At (re-)initialisation the face is searched above the shirt; before
-        that, and for the hands at start-up, the paper's global search and labelling is used.
+        global search (``_fallback_blobs``). At (re-)initialisation the face is searched above
+        the shirt; before that, and for the hands at start-up, the paper's global search and
+        labelling is used.
         """
         s = self.model.subject
         radii = self.blob_radii_mm

@@ -39,7 +39,8 @@ class TrackerConfig:
     adaptive_noise_mm: float = 0.0
     """0: off. Otherwise an arm's motion noise is amplified, for the frame, by its hand blob's
     distance from the last estimate's hand over this (clamped to [1, ``adaptive_noise_max``]):
-    a fast arm swing leaves the particles behind, and the blob says how far."""
+    a fast arm swing leaves the particles behind, and the blob says how far. Applies to the
+    plain and annealed filters after the start-up phase (not to partitioned sampling)."""
     adaptive_noise_max: float = 3.0
     """Upper bound of the adaptive amplification."""
     upright_sigma_rad: float = 0.2
