@@ -80,6 +80,8 @@ tracker:
   blob_gate_mm: 400.0
   adaptive_noise_mm: 150.0
   adaptive_noise_max: 3.0
+  shoulder_pair_limit_rad: 0.0
+  shoulder_pair_sigma_rad: 0.15
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true

@@ -184,3 +184,22 @@ def test_adaptive_noise_amplifies_each_arm_by_its_hand_blob_distance():
     missing_right = BlobObservation(blobs.positions_mm, torch.tensor([True, True, False]), blobs.centroids_px, blobs.areas_px)
     amp = tracker._adaptive_amplification(missing_right)
     assert float(amp[names.index("right_elbow")]) == pytest.approx(1.5)
+
+
+def test_shoulder_pair_prior_against_the_formula():
+    from torchmocap.camera import StereoRig
+
+    cfg = replace_path(replace_path(TrackConfig(), "tracker.shoulder_pair_limit_rad", 1.2),
+                       "tracker.shoulder_pair_sigma_rad", 0.15)
+    tracker = Tracker(cfg, StereoRig.paper_default(320, 240))
+    names = tracker.model.dof_names
+    q = torch.zeros(4, tracker.model.D)
+    q[:, names.index("root_pitch")] = 0.1
+    q[1, names.index("left_shoulder_flex")], q[1, names.index("left_shoulder_abd")] = 2.7, 2.5
+    q[2, names.index("right_shoulder_flex")], q[2, names.index("right_shoulder_abd")] = 2.9, 0.3  # one large: free
+    q[3, names.index("left_shoulder_flex")], q[3, names.index("left_shoulder_abd")] = 1.3, 1.4
+    upright = -0.5 * (0.1 / 0.2) ** 2
+    want = [upright, upright - 0.5 * ((2.5 - 1.2) / 0.15) ** 2, upright, upright - 0.5 * ((1.3 - 1.2) / 0.15) ** 2]
+    np.testing.assert_allclose(tracker.log_prior(q).double().numpy(), want, rtol=1e-5)
+    off = Tracker(TrackConfig(), StereoRig.paper_default(320, 240))
+    np.testing.assert_allclose(off.log_prior(q).numpy(), [upright] * 4, rtol=1e-6)

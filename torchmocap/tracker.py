@@ -141,6 +141,8 @@ class Tracker(TrackerLikelihood):
         self.init_filter = ParticleFilter(init_cfg, sigma, self.model.lower, self.model.upper)
         i = self.model.dof_names.index
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
+        self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
+                                                for side in ("left", "right")], device=self.device)
         self.partitions = self._make_partitions() if t.partitioned else None
         self.skin_background = SkinBackground() if t.skin_background else None
         subject = self.model.subject

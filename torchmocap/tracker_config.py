@@ -43,6 +43,14 @@ class TrackerConfig:
     plain and annealed filters after the start-up phase (not to partitioned sampling)."""
     adaptive_noise_max: float = 3.0
     """Upper bound of the adaptive amplification."""
+    shoulder_pair_limit_rad: float = 0.0
+    """0: off. Otherwise a soft limit on the smaller of an arm's shoulder flexion and abduction:
+    both large at once is an arm raised forward and then swung sideways past the vertical, which
+    reaches the same hand position as a plain pose (the truth of the suite's motions has the
+    smaller above 1.0 rad in 1% of frames) and lets a cloud that started on the wrong side of
+    the shoulder reach its hand blob the wrong way round."""
+    shoulder_pair_sigma_rad: float = 0.15
+    """Width of that soft limit's Gaussian fall-off beyond the limit."""
     upright_sigma_rad: float = 0.2
     """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
     The silhouette barely changes when the torso leans toward the camera, so without a prior the
@@ -90,7 +98,8 @@ class TrackerConfig:
 
         _choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
-                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad", "adaptive_noise_max"):
+                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad", "adaptive_noise_max",
+                    "shoulder_pair_sigma_rad"):
             _positive(f"tracker.{key}", getattr(self, key))
         for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_points"):
             value = getattr(self, key)

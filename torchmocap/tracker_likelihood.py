@@ -52,9 +52,17 @@ class TrackerLikelihood:
         return out
 
     def log_prior(self, q: torch.Tensor) -> torch.Tensor:
-        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt."""
-        lean = q[:, self.lean_cols] / self.config.tracker.upright_sigma_rad
-        return -0.5 * (lean * lean).sum(-1)
+        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt, and (when
+        ``tracker.shoulder_pair_limit_rad`` > 0) a soft limit on raising an arm by flexion and
+        abduction at once."""
+        t = self.config.tracker
+        lean = q[:, self.lean_cols] / t.upright_sigma_rad
+        log_p = -0.5 * (lean * lean).sum(-1)
+        if t.shoulder_pair_limit_rad > 0:
+            both = q[:, self.shoulder_pair_cols].amin(-1)  # [N, 2 arms]: the smaller of flex, abd
+            over = (both - t.shoulder_pair_limit_rad).clamp(min=0.0) / t.shoulder_pair_sigma_rad
+            log_p = log_p - 0.5 * (over * over).sum(-1)
+        return log_p
 
     def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor) -> CueInputs:
         """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
