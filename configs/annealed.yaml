@@ -3,7 +3,8 @@
 # times the motion noise, each later one with 1/sqrt(2) of the one before, each resampling
 # with an exponent chosen for a 50% survival rate; still N = 1000 particles and Eq. 10, at
 # about 3 times the paper preset's filter time. And each arm's noise amplified by its hand
-# blob's distance from the last estimate / 150 mm (at most 3x), for fast arm swings.
+# blob's distance from the last estimate / 150 mm (at most 3x), for fast arm swings, and a
+# soft limit on raising an arm by shoulder flexion and abduction at once (1.2 rad).
 body:
   kind: upper17
   edge_spacing_px: 1.0
@@ -80,7 +81,7 @@ tracker:
   blob_gate_mm: 400.0
   adaptive_noise_mm: 150.0
   adaptive_noise_max: 3.0
-  shoulder_pair_limit_rad: 0.0
+  shoulder_pair_limit_rad: 1.2
   shoulder_pair_sigma_rad: 0.15
   upright_sigma_rad: 0.2
   learn_colors: true
