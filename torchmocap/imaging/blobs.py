@@ -206,6 +206,15 @@ def _assignments(k: int) -> torch.Tensor:
     return torch.tensor(rows, dtype=torch.long).reshape(-1, 3)
 
 
+def _assignment_costs(cost: torch.Tensor, missing: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Every injective labelling ``A [nA, 3]`` of K blobs (``_assignments``) and its per-label
+    costs ``[nA, 3]``: ``cost [3, K]`` of the blob a label takes, ``missing`` where it takes none."""
+    A = _assignments(cost.shape[1])
+    per = torch.where(A >= 0, cost[torch.arange(3), A.clamp(min=0)],
+                      torch.full(A.shape, missing, dtype=cost.dtype))
+    return A, per
+
+
 def _label_heuristic(X: torch.Tensor, uv: torch.Tensor, area: torch.Tensor,
                      config: BlobConfig) -> torch.Tensor:
     """Labels without predictions (module docstring). Returns ``[3]`` long, -1 = missing."""
@@ -261,9 +270,7 @@ def label_blobs(X_mm: torch.Tensor, uv_left: torch.Tensor, areas_px: torch.Tenso
     # under that of leaving the label missing (so predicted labels claim their blobs first)
     cost = torch.where(pv[:, None], torch.where(dist <= gate, dist, torch.full_like(dist, float("inf"))),
                        torch.full_like(dist, 0.9 * gate))
-    A = _assignments(K)  # [nA, 3]
-    lab = torch.arange(3)
-    per = torch.where(A >= 0, cost[lab, A.clamp(min=0)], torch.full(A.shape, gate, dtype=torch.float64))
+    A, per = _assignment_costs(cost, gate)  # [nA, 3] each
     # an unpredicted hand must lie within arm's reach of the head (predicted or assigned)
     head_pos = P[HEAD].expand(A.shape[0], 3) if bool(pv[HEAD]) else X_mm[A[:, HEAD].clamp(min=0)]
     head_known = pv[HEAD] | (A[:, HEAD] >= 0)  # [nA]
@@ -317,7 +324,7 @@ class MatchedBlobs:
 def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
     """Find the blobs of both skin masks ``[2, 1, H, W]``, match and triangulate them."""
     if skin.shape[0] != 2:
-        raise ValueError(f"detect_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
+        raise ValueError(f"matched_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
     rig = rig.to(device="cpu", dtype=torch.float64)
     left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
     il, ir, X = match_blobs(left, right, rig, config)
@@ -344,9 +351,7 @@ def assign_nearest(positions_mm: torch.Tensor, predicted_mm: torch.Tensor, allow
         return torch.full((3,), -1, dtype=torch.long)
     dist = torch.cdist(predicted_mm.to(torch.float64), positions_mm.to(torch.float64))  # [3, K]
     cost = torch.where(allowed, dist, torch.full_like(dist, float("inf")))
-    A = _assignments(K)  # [nA, 3]
-    lab = torch.arange(3)
-    per = torch.where(A >= 0, cost[lab, A.clamp(min=0)], torch.full(A.shape, _UNLABELLED, dtype=torch.float64))
+    A, per = _assignment_costs(cost, _UNLABELLED)
     return A[torch.argmin(per.sum(-1))].clone()
 
 
