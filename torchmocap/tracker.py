@@ -143,6 +143,7 @@ class Tracker(TrackerLikelihood):
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
         self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
                                                 for side in ("left", "right")], device=self.device)
+        self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_JOINTS] for side in ("left", "right")])
         self.partitions = self._make_partitions() if t.partitioned else None
         self.skin_background = SkinBackground() if t.skin_background else None
         subject = self.model.subject
@@ -219,8 +220,7 @@ class Tracker(TrackerLikelihood):
         distance = torch.linalg.norm(blobs.positions_mm - self._predicted_blob_points(), dim=-1)  # [3]
         gain = (distance / t.adaptive_noise_mm).clamp(1.0, t.adaptive_noise_max) * blobs.present + ~blobs.present
         amp = torch.full((self.model.D,), float(base))
-        for row, side in ((1, "left"), (2, "right")):  # two arms, four DOFs each: not the hot path
-            amp[[self.model.dof_names.index(f"{side}_{j}") for j in ARM_JOINTS]] *= gain[row]
+        amp[self.arm_cols] *= gain[1:, None]  # left arm by the left hand's blob, right by the right's
         return amp.to(self.device)
 
     def _learn_colors(self, left: np.ndarray) -> None:
