@@ -110,7 +110,7 @@ def _root_segment() -> Segment:
         Dof("root_ty", (0, 1, 0), -2000.0, 2000.0, 250.0, "prismatic", noise=15.0),
         Dof("root_tz", (0, 0, 1), 800.0, 6000.0, 2500.0, "prismatic", noise=20.0),
         # rotations about the body's own axes (after the fixed base rotation): turn, lean, tilt
-        Dof("root_yaw", (0, 0, 1), -math.pi, math.pi, 0.0, noise=0.04),
+        Dof("root_yaw", (0, 0, 1), -math.pi, math.pi, 0.0, noise=0.08),
         Dof("root_pitch", (0, 1, 0), -0.7, 0.7, 0.0, noise=0.02),
         Dof("root_roll", (1, 0, 0), -0.5, 0.5, 0.0, noise=0.02),
     ))
