@@ -42,6 +42,8 @@ def test_frozen():
     ({"body": {"edge_spacing_px": -1.0}}, "body.edge_spacing_px"),
     ({"body": {"kind": "octopus"}}, "body.kind"),
     ({"body": 3}, "body"),
+    ({"tracker": {"hand_proposal_fraction": 1.5}}, "tracker.hand_proposal_fraction"),
+    ({"tracker": {"hand_proposal_fraction": -0.1}}, "tracker.hand_proposal_fraction"),
 ])
 def test_rejects_unknown_keys_and_wrong_types(data, key):
     with pytest.raises(ConfigError) as err:

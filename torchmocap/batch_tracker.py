@@ -199,15 +199,20 @@ class BatchTracker:
             return torch.cat([flat_fn(c.shape[1])(c.reshape(-1, D)).reshape(G, -1)
                               for c in qb.split(step, dim=1)], dim=1)
 
+        propose = None
+        if lead.hand_proposal is not None:  # each row's arms toward its own hand blobs
+            rows_blobs = BlobObservation(pos, present, torch.zeros(0), torch.zeros(0))
+            propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
         if searching:
             amp = lead.config.tracker.init_amplification
-            result = lead.init_filter.step(q, log_w, log_likelihood, self.generator, amplification=amp)
+            result = lead.init_filter.step(q, log_w, log_likelihood, self.generator, amplification=amp,
+                                           propose=propose)
         else:
             amp = None
             if lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its own blobs
                 amp = torch.stack([torch.as_tensor(self.trackers[s]._adaptive_amplification(b), dtype=q.dtype,
                                                    device=self.device).expand(D) for s, b in zip(rows, blobs)])[:, None]
-            result = lead.filter.step(q, log_w, log_likelihood, self.generator, amplification=amp)
+            result = lead.filter.step(q, log_w, log_likelihood, self.generator, amplification=amp, propose=propose)
         if whole:
             self.q, self.log_w = result.q, result.log_w
         else:

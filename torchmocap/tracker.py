@@ -28,6 +28,7 @@ from .config import ConfigError, TrackConfig
 from .cues import Likelihood
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
+from .hand_proposal import HandProposal
 from .tracker_likelihood import FAST_PATH_TERMS, TrackerLikelihood
 from .imaging import (BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, assign_nearest,
                       attached_to_shirt, find_shirt, local_blobs, matched_blobs)
@@ -145,6 +146,7 @@ class Tracker(TrackerLikelihood):
                                                 for side in ("left", "right")], device=self.device)
         self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_JOINTS] for side in ("left", "right")])
         self.partitions = self._make_partitions() if t.partitioned else None
+        self.hand_proposal = HandProposal(self.model, t.hand_proposal_fraction) if t.hand_proposal_fraction > 0 else None
         self.skin_background = SkinBackground() if t.skin_background else None
         subject = self.model.subject
         # radii (mm) of the skin regions the blobs are: face (smaller than the head: hair), hands
@@ -369,9 +371,11 @@ class Tracker(TrackerLikelihood):
             self.frames_since_init = 0
         searching = self.frames_since_init < self.config.tracker.init_frames
         fn = self.make_log_likelihood(maps, blobs)
+        propose = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
         if searching:
             amp = self.config.tracker.init_amplification
-            result: StepResult = self.init_filter.step(self.q, self.log_w, fn, self.generator, amplification=amp)
+            result: StepResult = self.init_filter.step(self.q, self.log_w, fn, self.generator, amplification=amp,
+                                                       propose=propose)
         elif self.partitions is not None:
             f = self.filter
             result = partitioned_step(self.q, self.log_w, self.make_partition_factors(maps, blobs), f.sigma,
@@ -379,7 +383,7 @@ class Tracker(TrackerLikelihood):
                                       resampling=f.cfg.resampling, estimate=f.cfg.estimate)
         else:
             result = self.filter.step(self.q, self.log_w, fn, self.generator,
-                                      amplification=self._adaptive_amplification(blobs))
+                                      amplification=self._adaptive_amplification(blobs), propose=propose)
         self.q, self.log_w = result.q, result.log_w
         if self.device.type == "cuda":
             torch.cuda.synchronize()

@@ -51,6 +51,14 @@ class TrackerConfig:
     the shoulder reach its hand blob the wrong way round."""
     shoulder_pair_sigma_rad: float = 0.15
     """Width of that soft limit's Gaussian fall-off beyond the limit."""
+    hand_proposal_fraction: float = 0.2
+    """0: off. Otherwise, each frame, this fraction of the particles has an arm moved so that
+    its hand lies on that hand's blob (closed-form IK, ``body.arm_ik``: the elbow from the
+    shoulder-to-blob distance, the shoulder rotated least from the particle's own), chosen at
+    random per arm, after the noise and before the weighing (``filters.step``'s ``propose``).
+    Plain Gaussian noise cannot follow an arm that swings ~0.2 rad a frame in two joints at
+    once; the blob says where the hand went. Rows whose blob is missing or out of the
+    particle's reach are left alone. Not applied by partitioned sampling."""
     upright_sigma_rad: float = 0.2
     """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
     The silhouette barely changes when the torso leans toward the camera, so without a prior the
@@ -106,5 +114,7 @@ class TrackerConfig:
             minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ValueError(f"'tracker.{key}' must be an integer >= {minimum}, got {value!r}")
+        if not 0 <= self.hand_proposal_fraction <= 1:
+            raise ValueError(f"'tracker.hand_proposal_fraction' must be in [0, 1], got {self.hand_proposal_fraction!r}")
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")

@@ -178,3 +178,32 @@ def test_filter_config_defaults_and_validation():
             FilterConfig(**bad)
     with pytest.raises(ValueError, match="estimate"):
         step(torch.zeros(3, 1), None, lambda x: x[..., 0], torch.ones(1), None, None, _gen(0), estimate="best")
+
+
+def test_proposal_moves_particles_before_they_are_weighed():
+    """``propose`` acts on the propagated particles, and the weights are those of its output;
+    the annealed filter applies it in its first layer only."""
+    q = torch.randn(40, 2, generator=_gen(8))
+    sig = torch.full((2,), 0.1)
+    seen = []
+
+    def fn(x):
+        seen.append(x.clone())
+        return -(x**2).sum(-1)
+
+    def to_origin(x):  # moves the first half of the particles to the origin
+        calls.append(x.clone())
+        out = x.clone()
+        out[:20] = 0.0
+        return out
+
+    calls: list = []
+    plain = step(q, None, fn, sig, None, None, _gen(9), propose=to_origin)
+    reference = step(q, None, lambda x: x.sum(-1), sig, None, None, _gen(9))  # same noise draws
+    torch.testing.assert_close(calls[0], reference.q)  # the propagated particles
+    assert (plain.q[:20] == 0).all() and torch.equal(plain.q[20:], reference.q[20:])
+    torch.testing.assert_close(seen[0], plain.q)
+    torch.testing.assert_close(plain.log_w, -(plain.q**2).sum(-1))
+    calls.clear()
+    annealed = annealed_step(q, None, fn, sig, None, None, _gen(9), layers=3, propose=to_origin)
+    assert len(calls) == 1 and annealed.q.shape == q.shape

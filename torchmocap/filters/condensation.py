@@ -40,6 +40,7 @@ __all__ = [
 ]
 
 LogLikelihoodFn = Callable[[torch.Tensor], torch.Tensor]
+ProposalFn = Callable[[torch.Tensor], torch.Tensor]
 
 
 class StepResult(NamedTuple):
@@ -193,8 +194,9 @@ def step(
     amplification: float | torch.Tensor = 1.0,
     resampling: str = "systematic",
     estimate: str = "above_mean",
+    propose: ProposalFn | None = None,
 ) -> StepResult:
-    """One frame of Condensation: resample -> propagate -> weigh -> estimate.
+    """One frame of Condensation: resample -> propagate -> (propose) -> weigh -> estimate.
 
     Args:
         q: ``[..., N, D]`` particles of the previous frame.
@@ -204,6 +206,11 @@ def step(
         sigma, lower, upper, amplification: see ``propagate``.
         generator: the random source.
         resampling: "systematic" or "multinomial"; estimate: "above_mean" or "weighted_mean".
+        propose: ``q[..., N, D] -> q[..., N, D]``, applied to the propagated particles before
+            they are weighed: a data-driven proposal that moves some of them to where the
+            observations point (importance sampling in the spirit of ICondensation, Isard &
+            Blake 1998, without its weight correction: the moved particles are weighed by the
+            likelihood alone). Its output must lie within the limits.
     Returns:
         ``StepResult(q, log_w, estimate, log_likelihood)`` with log_w = log_likelihood.
     """
@@ -211,6 +218,8 @@ def step(
     if log_w is not None:
         q = _resample(q, log_w, generator, resampling)
     q = propagate(q, sigma, amplification, lower, upper, generator)
+    if propose is not None:
+        q = propose(q)
     log_l = log_likelihood_fn(q)
     return StepResult(q, log_l, est_fn(q, log_l), log_l)
 
@@ -231,6 +240,7 @@ def annealed_step(
     noise_decay: float | None = None,
     resampling: str = "systematic",
     estimate: str = "above_mean",
+    propose: ProposalFn | None = None,
 ) -> StepResult:
     """One frame of the annealed particle filter (Deutscher, Blake & Reid 2000).
 
@@ -246,6 +256,7 @@ def annealed_step(
         betas: M exponents (Python floats), or None.
         noise_decay: per-layer factor on the noise (None: sqrt(alpha), Deutscher's covariance
             scaled by alpha per layer).
+        propose: as in ``step``, applied in the first (broadest) layer only.
         Others as in ``step``.
     Returns:
         ``StepResult``: log_w = beta_M L of the last layer, log_likelihood = its L.
@@ -263,6 +274,8 @@ def annealed_step(
         if log_w is not None:
             q = _resample(q, log_w, generator, resampling)
         q = propagate(q, sigma, amplification * decay**m, lower, upper, generator)
+        if propose is not None and m == 0:
+            q = propose(q)
         log_l = log_likelihood_fn(q)
         if betas is not None:
             log_w = log_l * betas[m]
@@ -303,17 +316,18 @@ class ParticleFilter:
         log_likelihood_fn: LogLikelihoodFn,
         generator: torch.Generator,
         amplification: float | torch.Tensor | None = None,
+        propose: ProposalFn | None = None,
     ) -> StepResult:
-        """One frame: ``step`` or ``annealed_step`` per the config."""
+        """One frame: ``step`` or ``annealed_step`` per the config (``propose``: see ``step``)."""
         cfg = self.cfg
         amp = cfg.amplification if amplification is None else amplification
         if cfg.annealing_layers == 1:
             return step(
                 q, log_w, log_likelihood_fn, self.sigma, self.lower, self.upper, generator,
-                amplification=amp, resampling=cfg.resampling, estimate=cfg.estimate,
+                amplification=amp, resampling=cfg.resampling, estimate=cfg.estimate, propose=propose,
             )
         return annealed_step(
             q, log_w, log_likelihood_fn, self.sigma, self.lower, self.upper, generator,
             layers=cfg.annealing_layers, alpha=cfg.survival_rate, amplification=amp,
-            noise_decay=cfg.noise_decay, resampling=cfg.resampling, estimate=cfg.estimate,
+            noise_decay=cfg.noise_decay, resampling=cfg.resampling, estimate=cfg.estimate, propose=propose,
         )

@@ -1,0 +1,109 @@
+"""Closed-form inverse kinematics of an arm: put its hand on a 3D point, changing it least.
+
+The arm of ``body.skeleton`` is a 3-DOF shoulder (flexion about -y, abduction about +-x,
+rotation about +-z, applied in that order in the torso's frame; the sign is +1 for the left
+arm, -1 for the right) and an elbow (about -y of the upper arm). The hand sits ``upper_mm``
+below the shoulder along the upper arm, then ``lower_mm`` (forearm and hand) along the forearm.
+
+The elbow angle follows from the shoulder-to-target distance alone (law of cosines). The
+shoulder rotations that then put the hand on the target are a one-parameter family (the swivel
+about the shoulder-target axis); :func:`arm_to_point` takes the one nearest to the arm's
+current rotation (the smallest rotation taking the current hand direction onto the target's),
+so a particle keeps its own swivel. Everything is batched over leading axes; float32 or
+float64.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+__all__ = ["shoulder_rotation", "shoulder_angles", "minimal_rotation", "hand_in_shoulder_frame", "arm_to_point"]
+
+
+def _rot(axis: int, angle: torch.Tensor) -> torch.Tensor:
+    """``[..., 3, 3]`` rotation by ``angle [...]`` (rad) about coordinate axis 0, 1 or 2."""
+    c, s = torch.cos(angle), torch.sin(angle)
+    o, z = torch.ones_like(angle), torch.zeros_like(angle)
+    rows = {
+        0: ((o, z, z), (z, c, -s), (z, s, c)),
+        1: ((c, z, s), (z, o, z), (-s, z, c)),
+        2: ((c, -s, z), (s, c, z), (z, z, o)),
+    }[axis]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
+
+
+def shoulder_rotation(flex: torch.Tensor, abd: torch.Tensor, rot: torch.Tensor, sign: torch.Tensor) -> torch.Tensor:
+    """``[..., 3, 3]`` R_torso_upperarm = Ry(-flex) Rx(sign abd) Rz(sign rot)."""
+    return _rot(1, -flex) @ _rot(0, sign * abd) @ _rot(2, sign * rot)
+
+
+def _wrap(a: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+def shoulder_angles(R: torch.Tensor, sign: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
+    """``[..., 3]`` (flex, abd, rot) with ``shoulder_rotation(...) == R [..., 3, 3]``: of the two
+    Y-X-Z decompositions, the one nearest ``near [..., 3]`` (angles wrapped to within pi of it)."""
+    beta = torch.asin((-R[..., 1, 2]).clamp(-1.0, 1.0))
+    alpha = torch.atan2(R[..., 0, 2], R[..., 2, 2])
+    gamma = torch.atan2(R[..., 1, 0], R[..., 1, 1])
+    first = torch.stack((-alpha, sign * beta, sign * gamma), -1)
+    second = torch.stack((-(alpha + math.pi), sign * (math.pi - beta), sign * (gamma + math.pi)), -1)
+    first = near + _wrap(first - near)
+    second = near + _wrap(second - near)
+    pick_second = (second - near).abs().sum(-1, keepdim=True) < (first - near).abs().sum(-1, keepdim=True)
+    return torch.where(pick_second, second, first)
+
+
+def minimal_rotation(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """``[..., 3, 3]`` the smallest rotation taking direction ``u [..., 3]`` onto ``v [..., 3]``
+    (Rodrigues; the identity where they are opposite, which has no unique answer)."""
+    u = u / torch.linalg.norm(u, dim=-1, keepdim=True)
+    v = v / torch.linalg.norm(v, dim=-1, keepdim=True)
+    axis = torch.cross(u, v, dim=-1)
+    c = (u * v).sum(-1)[..., None, None]
+    zero = torch.zeros_like(axis[..., 0])
+    K = torch.stack((torch.stack((zero, -axis[..., 2], axis[..., 1]), -1),
+                     torch.stack((axis[..., 2], zero, -axis[..., 0]), -1),
+                     torch.stack((-axis[..., 1], axis[..., 0], zero), -1)), -2)
+    eye = torch.eye(3, dtype=u.dtype, device=u.device).expand_as(K)
+    R = eye + K + K @ K / (1.0 + c).clamp(min=1e-6)
+    return torch.where(c > -0.999, R, eye)
+
+
+def hand_in_shoulder_frame(elbow: torch.Tensor, upper_mm: float, lower_mm: float) -> torch.Tensor:
+    """``[..., 3]`` the hand relative to the shoulder in the upper arm's frame, for an elbow
+    angle ``elbow [...]`` (rad; the forearm turned by Ry(-elbow))."""
+    return torch.stack((lower_mm * torch.sin(elbow), torch.zeros_like(elbow),
+                        -upper_mm - lower_mm * torch.cos(elbow)), -1)
+
+
+def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_mm: torch.Tensor,
+                 arm_q: torch.Tensor, sign: torch.Tensor, upper_mm: float, lower_mm: float,
+                 elbow_max: float = math.pi) -> tuple[torch.Tensor, torch.Tensor]:
+    """The arm angles that put the hand on ``target_mm``, changing the shoulder's rotation least.
+
+    Args:
+        R_world_torso: ``[..., 3, 3]`` the torso's (shoulder's parent's) rotation.
+        shoulder_mm: ``[..., 3]`` the shoulder joint (world frame, mm).
+        target_mm: ``[..., 3]`` where the hand should be (world frame, mm).
+        arm_q: ``[..., 4]`` the current (flex, abd, rot, elbow) (rad).
+        sign: ``[...]`` +1 left arm, -1 right arm.
+        upper_mm, lower_mm: shoulder to elbow, elbow to hand.
+        elbow_max: the elbow's upper limit (a nearer target than it allows is reached along the
+            right direction, not at the right distance).
+    Returns:
+        ``(arm_q [..., 4], reachable [...] bool)``: the new angles (not clamped to the shoulder
+        limits) and whether the target lies within the arm's length (else the hand points at it).
+    """
+    p = (R_world_torso.transpose(-1, -2) @ (target_mm - shoulder_mm)[..., None])[..., 0]  # torso frame
+    d = torch.linalg.norm(p, dim=-1)
+    cos_elbow = (d ** 2 - upper_mm ** 2 - lower_mm ** 2) / (2 * upper_mm * lower_mm)
+    elbow = torch.acos(cos_elbow.clamp(-1.0, 1.0)).clamp(max=elbow_max)
+    R_now = shoulder_rotation(arm_q[..., 0], arm_q[..., 1], arm_q[..., 2], sign)
+    hand_now = (R_now @ hand_in_shoulder_frame(elbow, upper_mm, lower_mm)[..., None])[..., 0]
+    R_new = minimal_rotation(hand_now, p) @ R_now
+    angles = shoulder_angles(R_new, sign, arm_q[..., :3])
+    return torch.cat((angles, elbow[..., None]), -1), d <= upper_mm + lower_mm

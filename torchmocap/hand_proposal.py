@@ -1,0 +1,80 @@
+"""The hand-blob proposal: move some particles' arms so that their hands lie on the hand blobs.
+
+Condensation moves each particle by Gaussian noise alone (the paper: sigma per DOF times the
+amplification); an arm that swings ~0.2 rad a frame in two joints at once (an overhead swing,
+a punch) leaves the whole cloud behind, and the distance cue can only weigh what the noise
+happened to reach. The hand blobs say where the hands went: :class:`HandProposal` takes a
+random fraction of the particles per arm and solves that arm's IK onto its blob
+(``body.arm_ik.arm_to_point``: the elbow from the shoulder-to-blob distance of the particle's own
+torso, the shoulder rotated least from the particle's own rotation). The moved particles are
+then weighed by the full likelihood like the others, so a mislabelled or misplaced blob gains
+nothing the silhouette does not confirm.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .body import BodyModel
+from .body.arm_ik import arm_to_point
+from .imaging import BlobObservation
+
+__all__ = ["HandProposal"]
+
+ARM_JOINTS = ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")
+SIDES = ("left", "right")
+
+
+class HandProposal:
+    """``propose(q, hands_mm, present, generator)`` for one body model.
+
+    Args:
+        model: the body model (its FK gives each particle's torso and shoulders).
+        fraction: the share of particles moved per arm and frame, in (0, 1].
+    """
+
+    def __init__(self, model: BodyModel, fraction: float):
+        names, links = model.dof_names, model.link_names
+        dev = model.lower.device
+        self.model = model
+        self.fraction = float(fraction)
+        self.arm_cols = torch.tensor([[names.index(f"{side}_{j}") for j in ARM_JOINTS] for side in SIDES], device=dev)
+        self.pelvis_link = links.index("pelvis")
+        self.upper_arm_links = torch.tensor([links.index(f"{side}_upper_arm") for side in SIDES], device=dev)
+        self.sign = torch.tensor([1.0, -1.0], device=dev)  # the skeleton's left / right axis sign
+        s = model.subject
+        self.upper_mm = float(s.upper_arm_length)
+        self.lower_mm = float(s.forearm_length + s.hand_length)
+        self.elbow_max = float(model.upper[self.arm_cols[0, 3]])
+
+    def __call__(self, q: torch.Tensor, hands_mm: torch.Tensor, present: torch.Tensor,
+                 generator: torch.Generator) -> torch.Tensor:
+        """Particles with some arms moved onto the hand blobs.
+
+        Args:
+            q: ``[..., N, D]`` propagated particles (within the limits).
+            hands_mm: ``[..., 2, 3]`` left and right hand blob positions (left camera frame).
+            present: ``[..., 2]`` bool, which blobs were seen (the others move no arm).
+            generator: picks the particles (``fraction`` of each arm, independently).
+        Returns:
+            ``[..., N, D]``, clamped to the limits.
+        """
+        *lead, N, D = q.shape
+        poses = self.model.link_poses(q.reshape(-1, D)).reshape(*lead, N, -1, 4, 4)
+        R_torso = poses[..., self.pelvis_link, None, :3, :3].expand(*lead, N, 2, 3, 3)  # [..., N, 2, 3, 3]
+        shoulders = poses[..., self.upper_arm_links, :3, 3]  # [..., N, 2, 3]
+        arm_q = q[..., self.arm_cols]  # [..., N, 2, 4]
+        target = hands_mm.to(q)[..., None, :, :].expand_as(shoulders)
+        solved, reachable = arm_to_point(R_torso, shoulders, target, arm_q, self.sign, self.upper_mm,
+                                         self.lower_mm, self.elbow_max)
+        pick = torch.rand(q.shape[:-1] + (2,), generator=generator, device=q.device) < self.fraction
+        move = pick & reachable & present.to(q.device)[..., None, :]
+        new = q.clone()
+        new[..., self.arm_cols] = torch.where(move[..., None], solved, arm_q)
+        return self.model.clamp(new)
+
+    def for_blobs(self, blobs: BlobObservation, generator: torch.Generator):
+        """The filter's ``propose`` callable for one frame's blobs (rows 1, 2: the hands)."""
+        hands = blobs.positions_mm[..., 1:, :].to(self.model.lower.device)
+        present = blobs.present[..., 1:].to(self.model.lower.device)
+        return lambda q: self(q, hands, present, generator)
