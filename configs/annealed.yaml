@@ -83,7 +83,7 @@ tracker:
   adaptive_noise_max: 3.0
   shoulder_pair_limit_rad: 1.2
   shoulder_pair_sigma_rad: 0.15
-  hand_proposal_fraction: 0.2
+  hand_proposal_fraction: 0.4
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true

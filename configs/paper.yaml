@@ -1,7 +1,7 @@
 # The paper's settings (Azad et al.): Eq. 6 + Eq. 9 (= Eq. 10), N = 1000, plain Condensation,
 # with our additions to the image and blob steps (skin colour learned from the first frame,
 # skin-coloured background learned over time, the skin mask opened, blobs searched near the
-# estimate and triangulated from their row ends) and one to the filter's proposal (a fifth of
+# estimate and triangulated from their row ends) and one to the filter's proposal (40% of
 # the particles per arm moved onto the hand blobs by IK, tracker.hand_proposal_fraction).
 # These equal TrackConfig's defaults.
 body:
@@ -82,7 +82,7 @@ tracker:
   adaptive_noise_max: 3.0
   shoulder_pair_limit_rad: 0.0
   shoulder_pair_sigma_rad: 0.15
-  hand_proposal_fraction: 0.2
+  hand_proposal_fraction: 0.4
   upright_sigma_rad: 0.2
   learn_colors: true
   skin_background: true

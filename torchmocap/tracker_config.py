@@ -51,7 +51,7 @@ class TrackerConfig:
     the shoulder reach its hand blob the wrong way round."""
     shoulder_pair_sigma_rad: float = 0.15
     """Width of that soft limit's Gaussian fall-off beyond the limit."""
-    hand_proposal_fraction: float = 0.2
+    hand_proposal_fraction: float = 0.4
     """0: off. Otherwise, each frame, this fraction of the particles has an arm moved so that
     its hand lies on that hand's blob (closed-form IK, ``body.arm_ik``: the elbow from the
     shoulder-to-blob distance, the shoulder rotated least from the particle's own), chosen at

@@ -259,3 +259,20 @@ def test_assign_nearest_against_a_loop_over_assignments():
                 best, best_key = a, key
         got = assign_nearest(X, P, allowed)
         assert tuple(got.tolist()) == best, (trial, got, best)
+
+
+def test_local_blobs_drop_a_hand_merged_with_something_larger_in_one_image(rig):
+    uv, z = rig.project_with_depth(TRUTH)
+    f = float(rig.left.K[0, 0])
+    r_hand = f * RADII_MM[1] / float(z[1, 0])
+    # a skin region a little larger than the hand, touching it in the left image only (a hand
+    # passing in front of the face): the merged left blob is > 1.6 times the right one
+    touching = (0, float(uv[1, 0, 0]) + 2.0 * r_hand, float(uv[1, 0, 1]), 1.2 * r_hand)
+    alone = local_blobs(_skin(_scene(rig)[0]), rig, TRUTH.float(), RADII_MM)
+    merged = local_blobs(_skin(_scene(rig, distractors=(touching,))[0]), rig, TRUTH.float(), RADII_MM)
+    assert alone.present.all()
+    assert merged.present.tolist() == [True, False, True]
+    lenient = local_blobs(_skin(_scene(rig, distractors=(touching,))[0]), rig, TRUTH.float(), RADII_MM,
+                          hand_area_ratio=10.0, area_factor=10.0)
+    assert bool(lenient.present[1])
+    assert lenient.areas_px[1, 0] > 1.6 * lenient.areas_px[1, 1]

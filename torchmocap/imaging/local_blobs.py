@@ -89,7 +89,8 @@ def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, m
 
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
-                min_area_factor: float = 0.25, row_edges: bool = True) -> BlobObservation:
+                min_area_factor: float = 0.25, row_edges: bool = True,
+                hand_area_ratio: float = 1.6) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -106,6 +107,10 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         row_edges: triangulate with the disparity of ``row_edge_disparity`` from the centroid
             in the image where the blob is smaller (the other image's blob may have merged with
             something); False: the two centroids.
+        hand_area_ratio: a hand blob this many times larger in one image than in the other has
+            merged there with something larger (the face it passes in front of): missing. The
+            row ends cannot mend that case (most of the merged blob's rows are the face's); the
+            face's own merges with a hand are what they mend.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
@@ -129,6 +134,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc)
                  for c in range(2)]
         if any(f is None for f in found):
+            continue
+        if k > 0 and max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
             continue
         rows.append(k)
         found_px.append([found[0][0], found[1][0]])
