@@ -265,7 +265,7 @@ class Tracker(TrackerLikelihood):
 
         Once the particle cloud has settled (5 frames after a (re-)initialisation) each blob is
         searched near the last estimate's face and hand (``imaging.local_blobs``; a hand that
-        finds the face's blob there is dropped); a row missed there may still take a blob of the
+        ends on the face's skin component is missing); a row missed there may still take a blob of the
         global search (``_fallback_blobs``). At (re-)initialisation the face is searched above
         the shirt; before that, and for the hands at start-up, the paper's global search and
         labelling is used.
@@ -281,9 +281,6 @@ class Tracker(TrackerLikelihood):
             local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
                                 area_factor=(4.0, 2.5, 2.5),  # the face blob includes the neck
                                 row_edges=self.config.blobs.row_edge_disparity)
-            # a hand searched where the face is has found the face, not the hand
-            on_face = (local.centroids_px[1:] - local.centroids_px[0]).abs().amax((-1, -2)) < 0.5
-            local = local.only(local.present & ~torch.cat((torch.tensor([False]), on_face & local.present[0])))
             if bool(local.present.all()):
                 return local
             return _merge_blobs(local, self._fallback_blobs(skin, predicted, local))
@@ -320,8 +317,8 @@ class Tracker(TrackerLikelihood):
 
         A missing row may take a matched blob (``imaging.assign_nearest``: the most rows, then
         the nearest to their predictions) that is plausible for it: the face within
-        ``tracker.blob_gate_mm`` of its prediction; a hand within arm's reach of the estimate's
-        shoulder on its side and not where the face should be (200 mm). The hands are gated by
+        ``tracker.blob_gate_mm`` of its prediction; a hand within arm's reach (+ 250 mm) of the
+        estimate's shoulder on its side and not where the face should be (200 mm). The hands are gated by
         reach, not by their predictions, so that a hand blob can pull a wrongly folded arm back.
         No row takes a blob within 150 mm of one the local search has found.
         """
@@ -333,7 +330,8 @@ class Tracker(TrackerLikelihood):
         kp = self.model.keypoints(self.last_estimate[None].to(self.device))[0].cpu()
         names = self.model.keypoint_names
         anchors = torch.stack((predicted[0], kp[names.index("left_shoulder")], kp[names.index("right_shoulder")]))
-        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 100.0
+        # + 250 mm: a fast swing drags the estimate's torso, and its shoulder, with it
+        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 250.0
         limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
         allowed = torch.cdist(anchors, X) <= limits[:, None]  # [3, K]
         allowed[1:] &= torch.linalg.norm(X - predicted[0], dim=-1) >= 200.0

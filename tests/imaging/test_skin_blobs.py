@@ -276,3 +276,17 @@ def test_local_blobs_drop_a_hand_merged_with_something_larger_in_one_image(rig):
                           hand_area_ratio=10.0, area_factor=10.0)
     assert bool(lenient.present[1])
     assert lenient.areas_px[1, 0] > 1.6 * lenient.areas_px[1, 1]
+
+
+def test_local_blobs_a_hand_window_on_the_faces_edge_finds_no_hand(rig):
+    """A hand predicted just beside the face (a fast hand the estimate lags behind) whose window
+    holds only the face's edge: that part of the face is hand-sized, but it is the face's."""
+    imgs, _ = _scene(rig, hide=((1, 0), (1, 1)))  # the left hand is out of view
+    skin = _skin(imgs)
+    predicted = TRUTH.clone()
+    predicted[1] = TRUTH[0] + torch.tensor([RADII_MM[0] + 1.6 * RADII_MM[1], 0.0, 0.0], dtype=torch.float64)
+    fooled = local_blobs(skin, rig, predicted.float(), RADII_MM, hands_off_face=False)
+    assert bool(fooled.present[1])  # the face's edge, taken for the hand
+    assert (fooled.positions_mm[1].double() - TRUTH[0]).norm() < 200.0
+    checked = local_blobs(skin, rig, predicted.float(), RADII_MM)
+    assert checked.present.tolist() == [True, False, True]

@@ -21,13 +21,19 @@ from .blobs import BlobObservation
 __all__ = ["local_blobs"]
 
 
-def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_area: float = 0.0):
+def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_area: float = 0.0,
+                    whole_labels: np.ndarray | None = None):
     """The skin component nearest ``centre`` in a window, or None (also when that component is
     smaller than ``min_area`` or larger than ``max_area``).
 
+    Args:
+        whole_labels: ``[H, W]`` component labels of the whole mask, to say which whole
+            component the window's one is part of.
     Returns:
-        ``(centroid_px [2], area_px, rows)`` with ``rows = (v [R], u_first [R], u_last [R])``:
-        the image rows the component covers and its first and last pixel column in each.
+        ``(centroid_px [2], area_px, rows, whole_label)`` with ``rows = (v [R], u_first [R],
+        u_last [R])``: the image rows the component covers (within the window) and its first
+        and last pixel column in each; ``whole_label`` its label in ``whole_labels`` (None
+        without them).
     """
     H, W = mask.shape
     cu, cv_ = int(round(centre[0])), int(round(centre[1]))
@@ -42,7 +48,8 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_ar
     ys, xs = np.mgrid[y0:y1, x0:x1]
     d2 = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2
     d2 = np.where(labels > 0, d2, np.inf)
-    k = int(labels.flat[int(np.argmin(d2))])
+    nearest = int(np.argmin(d2))
+    k = int(labels.flat[nearest])
     if not np.isfinite(d2.min()) or d2.min() > half * half:
         return None
     area = float(stats[k, cv2.CC_STAT_AREA])
@@ -53,7 +60,8 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_ar
     covered = component[v]
     u_first = covered.argmax(1)
     u_last = covered.shape[1] - 1 - covered[:, ::-1].argmax(1)
-    return cents[k] + np.array([x0, y0]), area, (v + y0, u_first + x0, u_last + x0)
+    whole = None if whole_labels is None else int(whole_labels[y0:y1, x0:x1].flat[nearest])
+    return cents[k] + np.array([x0, y0]), area, (v + y0, u_first + x0, u_last + x0), whole
 
 
 def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, min_rows: int = 3):
@@ -90,7 +98,7 @@ def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, m
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
-                hand_area_ratio: float = 1.6) -> BlobObservation:
+                hand_area_ratio: float = 1.6, hands_off_face: bool = True) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -111,11 +119,16 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             merged there with something larger (the face it passes in front of): missing. The
             row ends cannot mend that case (most of the merged blob's rows are the face's); the
             face's own merges with a hand are what they mend.
+        hands_off_face: a hand whose blob is part of the face's whole skin component in
+            either image is missing: its window (around a prediction that lags behind a fast
+            hand, or sits on the face) found the face, or a hand merged with it.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
     rig64 = rig.to(dtype=torch.float64)
     masks = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
+    # host-side image work on the two masks (not the particle path): each labelled once, whole
+    whole_labels = [cv2.connectedComponents(m, connectivity=8)[1] for m in masks] if hands_off_face else [None, None]
     pred = torch.as_tensor(predicted_mm, dtype=torch.float64).cpu()
     uv, z = rig64.project_with_depth(pred)  # [3, 2, 2], [3, 2]
     focal = float(rig64.left.K[0, 0])
@@ -125,15 +138,20 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     areas = torch.zeros(3, 2)
     area_factors = np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))
     rows, found_px, found_areas, triangulated_px = [], [], [], []
+    face_components = (None, None)  # the face's whole component in each image, once found
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
         if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
             continue
         r_px = float(radii_mm[k]) * focal / float(z[k].mean())
         half = max(4, int(round(window_factor * r_px)))
         disc = np.pi * r_px ** 2
-        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc)
-                 for c in range(2)]
+        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc,
+                                 whole_labels[c]) for c in range(2)]
         if any(f is None for f in found):
+            continue
+        if k == 0:
+            face_components = (found[0][3], found[1][3])
+        elif hands_off_face and any(f[3] == face for f, face in zip(found, face_components)):
             continue
         if k > 0 and max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
             continue
