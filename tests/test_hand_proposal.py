@@ -26,7 +26,7 @@ def test_every_picked_arm_reaches_its_blob_and_nothing_else_moves():
         truth[model.dof_names.index(f"{side}_shoulder_flex")] = flex
         truth[model.dof_names.index(f"{side}_elbow")] = elbow
     hands = model.keypoints(truth[None])[0, [names.index("left_hand"), names.index("right_hand")]]
-    proposal = HandProposal(model, fraction=1.0)
+    proposal = HandProposal(model, fraction=1.0, reach_margin_mm=0.0)
     moved = proposal(q, hands, torch.tensor([True, False]), torch.Generator().manual_seed(1))
     left = [model.dof_names.index(f"left_{j}") for j in ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")]
     kp = model.keypoints(moved)
@@ -44,6 +44,19 @@ def test_every_picked_arm_reaches_its_blob_and_nothing_else_moves():
     assert (err[reachable & ~clamped] < 1.0).all(), err[reachable & ~clamped].max()
     assert (reachable & ~clamped).float().mean() > 0.5
     assert torch.equal(moved[~reachable], q[~reachable])
+    # with a margin, a blob a little out of reach gets a straight arm pointing at it
+    pointing = HandProposal(model, fraction=1.0, reach_margin_mm=150.0)(
+        q, hands, torch.tensor([True, False]), torch.Generator().manual_seed(1))
+    near = ~reachable & (reach < s.upper_arm_length + s.forearm_length + s.hand_length + 150.0)
+    assert near.sum() > 10
+    kp = model.keypoints(pointing[near])
+    shoulder = kp[:, names.index("left_shoulder")]
+    arm = kp[:, names.index("left_hand")] - shoulder
+    to_blob = hands[0] - shoulder
+    cos = (arm * to_blob).sum(-1) / (arm.norm(dim=-1) * to_blob.norm(dim=-1))
+    clamped_near = clamped[near]
+    assert (cos[~clamped_near] > 0.9995).all() and (~clamped_near).sum() > 5
+    assert (pointing[near][:, left[3]] == 0).all()  # straight
     # the right blob is missing: the right arm, and everything but the left arm, is unchanged
     others = [i for i in range(model.D) if i not in left]
     assert torch.equal(moved[:, others], q[:, others])

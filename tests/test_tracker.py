@@ -203,3 +203,38 @@ def test_shoulder_pair_prior_against_the_formula():
     np.testing.assert_allclose(tracker.log_prior(q).double().numpy(), want, rtol=1e-5)
     off = Tracker(TrackConfig(), StereoRig.paper_default(320, 240))
     np.testing.assert_allclose(off.log_prior(q).numpy(), [upright] * 4, rtol=1e-6)
+
+
+def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
+    """A globally matched blob on the pixels of one the local search found (matched to another
+    partner: elsewhere in depth) is not given to a missing row; the same blob elsewhere is."""
+    from torchmocap import tracker as tracker_module
+    from torchmocap.camera import StereoRig
+    from torchmocap.imaging import BlobObservation
+    from torchmocap.imaging.blobs import MatchedBlobs
+
+    rig = StereoRig.paper_default(320, 240)
+    tracker = Tracker(TrackConfig(), rig)
+    tracker.last_estimate = tracker.model.rest_pose.clone()
+    predicted = tracker._predicted_blob_points()  # [3, 3] face, left hand, right hand
+    left_hand = torch.tensor([0.0, 100.0, 2300.0], dtype=torch.float64)  # in front of the belly
+    decoy = left_hand * 1.15  # on the left hand's left-camera ray, 345 mm deeper: its left pixels
+    uv = rig.project(torch.stack((left_hand, decoy)))  # [2, 2 cameras, 2]
+    assert (uv[0, 0] - uv[1, 0]).norm() < 1e-6
+    local = BlobObservation(torch.stack((predicted[0], left_hand.float(), torch.zeros(3))),
+                            torch.tensor([True, True, False]),
+                            torch.stack((rig.project(predicted[0:1].double())[0].float(), uv[0].float(),
+                                         torch.zeros(2, 2))), torch.zeros(3, 2))
+    skin = torch.zeros(2, 1, 240, 320)
+
+    def fallback(centroids_px):
+        matched = MatchedBlobs(decoy[None], centroids_px[None], torch.full((1, 2), 100.0, dtype=torch.float64))
+        monkeypatch.setattr(tracker_module, "matched_blobs", lambda skin, rig, config: matched)
+        return tracker._fallback_blobs(skin, predicted, local)
+
+    # control: the decoy, 3D-far (> 150 mm) from the local left hand, is plausible for the right hand
+    assert (decoy - left_hand).norm() > 150.0
+    elsewhere = fallback(uv[1] + torch.tensor([[-30.0, 0.0], [-30.0, 0.0]], dtype=torch.float64))
+    assert elsewhere.present.tolist() == [False, False, True]
+    # on the local left hand's left-image pixels it is that region again: taken
+    assert not fallback(uv[1]).present.any()

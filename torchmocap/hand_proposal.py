@@ -31,9 +31,12 @@ class HandProposal:
     Args:
         model: the body model (its FK gives each particle's torso and shoulders).
         fraction: the share of particles moved per arm and frame, in (0, 1].
+        reach_margin_mm: a blob up to this far beyond a particle's arm length still moves it
+            (the straight arm points at the blob): when a fast swing has dragged the torso
+            off, few particles' shoulders are within an arm's length of the hand.
     """
 
-    def __init__(self, model: BodyModel, fraction: float):
+    def __init__(self, model: BodyModel, fraction: float, reach_margin_mm: float = 150.0):
         names, links = model.dof_names, model.link_names
         dev = model.lower.device
         self.model = model
@@ -46,6 +49,7 @@ class HandProposal:
         self.upper_mm = float(s.upper_arm_length)
         self.lower_mm = float(s.forearm_length + s.hand_length)
         self.elbow_max = float(model.upper[self.arm_cols[0, 3]])
+        self.reach_margin_mm = float(reach_margin_mm)
 
     def __call__(self, q: torch.Tensor, hands_mm: torch.Tensor, present: torch.Tensor,
                  generator: torch.Generator) -> torch.Tensor:
@@ -66,7 +70,7 @@ class HandProposal:
         arm_q = q[..., self.arm_cols]  # [..., N, 2, 4]
         target = hands_mm.to(q)[..., None, :, :].expand_as(shoulders)
         solved, reachable = arm_to_point(R_torso, shoulders, target, arm_q, self.sign, self.upper_mm,
-                                         self.lower_mm, self.elbow_max)
+                                         self.lower_mm, self.elbow_max, self.reach_margin_mm)
         pick = torch.rand(q.shape[:-1] + (2,), generator=generator, device=q.device) < self.fraction
         move = pick & reachable & present.to(q.device)[..., None, :]
         new = q.clone()

@@ -320,7 +320,8 @@ class Tracker(TrackerLikelihood):
         ``tracker.blob_gate_mm`` of its prediction; a hand within arm's reach (+ 250 mm) of the
         estimate's shoulder on its side and not where the face should be (200 mm). The hands are gated by
         reach, not by their predictions, so that a hand blob can pull a wrongly folded arm back.
-        No row takes a blob within 150 mm of one the local search has found.
+        No row takes a blob within 150 mm, or in either image within 4 px, of one the local
+        search has found.
         """
         s = self.model.subject
         blobs = matched_blobs(skin, self.rig, self.config.blobs)
@@ -335,7 +336,11 @@ class Tracker(TrackerLikelihood):
         limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
         allowed = torch.cdist(anchors, X) <= limits[:, None]  # [3, K]
         allowed[1:] &= torch.linalg.norm(X - predicted[0], dim=-1) >= 200.0
-        taken = ((torch.cdist(X, local.positions_mm) < 150.0) & local.present[None, :]).any(-1)  # [K]
+        # taken: a blob near one the local search found, in 3D or in either image (the same
+        # region, matched to another partner in the other image: elsewhere in depth)
+        pixel_gap = (blobs.centroids_px[:, None].float() - local.centroids_px[None]).norm(dim=-1).amin(-1)  # [K, 3]
+        near = (torch.cdist(X, local.positions_mm) < 150.0) | (pixel_gap < 4.0)
+        taken = (near & local.present[None, :]).any(-1)  # [K]
         allowed &= ~taken[None, :] & ~local.present[:, None]
         return blobs.labelled(assign_nearest(X, predicted, allowed))
 

@@ -290,3 +290,23 @@ def test_local_blobs_a_hand_window_on_the_faces_edge_finds_no_hand(rig):
     assert (fooled.positions_mm[1].double() - TRUTH[0]).norm() < 200.0
     checked = local_blobs(skin, rig, predicted.float(), RADII_MM)
     assert checked.present.tolist() == [True, False, True]
+
+
+def test_local_blobs_two_hands_on_one_blob_only_the_nearer_keeps_it(rig):
+    """In a side view one hand hides the other: both hands' windows end on the one visible
+    blob, and only the hand predicted nearer to it keeps it."""
+    points = TRUTH.clone()
+    points[2] = TRUTH[1] + torch.tensor([10.0, 5.0, 250.0], dtype=torch.float64)  # behind the left hand
+    imgs, _ = _scene(rig, points=points, hide=((2, 0), (2, 1)))  # hidden behind it
+    skin = _skin(imgs)
+    predicted = points.clone()
+    predicted[2] = points[2] + torch.tensor([60.0, 0.0, 0.0], dtype=torch.float64)
+    both = local_blobs(skin, rig, predicted.float(), RADII_MM, one_hand_per_blob=False)
+    assert both.present.all()
+    assert torch.allclose(both.centroids_px[1], both.centroids_px[2])
+    one = local_blobs(skin, rig, predicted.float(), RADII_MM)
+    assert one.present.tolist() == [True, True, False]
+    assert (one.positions_mm[1].double() - points[1]).norm() < 15.0
+    predicted[1] = points[1] + torch.tensor([-90.0, 0.0, 0.0], dtype=torch.float64)  # now the right is nearer
+    swapped = local_blobs(skin, rig, predicted.float(), RADII_MM)
+    assert swapped.present.tolist() == [True, False, True]

@@ -82,7 +82,7 @@ def hand_in_shoulder_frame(elbow: torch.Tensor, upper_mm: float, lower_mm: float
 
 def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_mm: torch.Tensor,
                  arm_q: torch.Tensor, sign: torch.Tensor, upper_mm: float, lower_mm: float,
-                 elbow_max: float = math.pi) -> tuple[torch.Tensor, torch.Tensor]:
+                 elbow_max: float = math.pi, reach_margin_mm: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """The arm angles that put the hand on ``target_mm``, changing the shoulder's rotation least.
 
     Args:
@@ -94,6 +94,8 @@ def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_
         upper_mm, lower_mm: shoulder to elbow, elbow to hand.
         elbow_max: the elbow's upper limit (a nearer target than it allows is reached along the
             right direction, not at the right distance).
+        reach_margin_mm: a target up to this much beyond the arm's length still counts as
+            reachable (the straight arm points at it).
     Returns:
         ``(arm_q [..., 4], reachable [...] bool)``: the new angles (not clamped to the shoulder
         limits) and whether the target lies within the arm's length (else the hand points at it).
@@ -106,4 +108,4 @@ def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_
     hand_now = (R_now @ hand_in_shoulder_frame(elbow, upper_mm, lower_mm)[..., None])[..., 0]
     R_new = minimal_rotation(hand_now, p) @ R_now
     angles = shoulder_angles(R_new, sign, arm_q[..., :3])
-    return torch.cat((angles, elbow[..., None]), -1), d <= upper_mm + lower_mm
+    return torch.cat((angles, elbow[..., None]), -1), d <= upper_mm + lower_mm + reach_margin_mm

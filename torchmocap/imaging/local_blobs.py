@@ -98,7 +98,8 @@ def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, m
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
-                hand_area_ratio: float = 1.6, hands_off_face: bool = True) -> BlobObservation:
+                hand_area_ratio: float = 1.6, hands_off_face: bool = True,
+                one_hand_per_blob: bool = True) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -122,13 +123,17 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         hands_off_face: a hand whose blob is part of the face's whole skin component in
             either image is missing: its window (around a prediction that lags behind a fast
             hand, or sits on the face) found the face, or a hand merged with it.
+        one_hand_per_blob: when both hands end on one whole component in either image (the
+            hands overlap in a side view, the nearer hides the other), only the hand whose
+            prediction is nearer the blob (left image) keeps it; the other is missing.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
     rig64 = rig.to(dtype=torch.float64)
     masks = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
     # host-side image work on the two masks (not the particle path): each labelled once, whole
-    whole_labels = [cv2.connectedComponents(m, connectivity=8)[1] for m in masks] if hands_off_face else [None, None]
+    whole_labels = ([cv2.connectedComponents(m, connectivity=8)[1] for m in masks]
+                    if hands_off_face or one_hand_per_blob else [None, None])
     pred = torch.as_tensor(predicted_mm, dtype=torch.float64).cpu()
     uv, z = rig64.project_with_depth(pred)  # [3, 2, 2], [3, 2]
     focal = float(rig64.left.K[0, 0])
@@ -139,6 +144,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     area_factors = np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))
     rows, found_px, found_areas, triangulated_px = [], [], [], []
     face_components = (None, None)  # the face's whole component in each image, once found
+    hand_components: dict[int, tuple] = {}  # hand row -> (whole components, px from its prediction)
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
         if (active is not None and not bool(active[k])) or bool((z[k] <= 100).any()):
             continue
@@ -155,6 +161,16 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             continue
         if k > 0 and max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
             continue
+        if k > 0:
+            components, gap = (found[0][3], found[1][3]), float(np.linalg.norm(found[0][0] - uv[k, 0].numpy()))
+            other = hand_components.get(3 - k)
+            if one_hand_per_blob and other is not None and any(a == b for a, b in zip(components, other[0])):
+                if gap >= other[1]:
+                    continue  # the other hand, nearer its prediction, keeps the blob
+                i = rows.index(3 - k)
+                for found_list in (rows, found_px, found_areas, triangulated_px):
+                    del found_list[i]
+            hand_components[k] = (components, gap)
         rows.append(k)
         found_px.append([found[0][0], found[1][0]])
         found_areas.append([found[0][1], found[1][1]])
