@@ -46,6 +46,7 @@ blobs:
   max_hand_head_distance_mm: 1200.0
   max_prediction_distance_mm: 350.0
   row_edge_disparity: true
+  drop_border_blobs: true
 cues:
   likelihood: eq6+eq9
   sigma_g: 0.15

@@ -310,3 +310,24 @@ def test_local_blobs_two_hands_on_one_blob_only_the_nearer_keeps_it(rig):
     predicted[1] = points[1] + torch.tensor([-90.0, 0.0, 0.0], dtype=torch.float64)  # now the right is nearer
     swapped = local_blobs(skin, rig, predicted.float(), RADII_MM)
     assert swapped.present.tolist() == [True, False, True]
+
+
+def test_blobs_touching_the_image_border_are_dropped(rig):
+    # find_blobs: a region cut by the border is dropped, the same region inside is kept
+    m = np.zeros((60, 80), np.uint8)
+    cv2.circle(m, (3, 30), 8, 1, -1)  # cut by the left border
+    cv2.circle(m, (40, 30), 8, 1, -1)
+    kept = find_blobs(m, BlobConfig())
+    assert kept.centroids_px.shape[0] == 1 and abs(float(kept.centroids_px[0, 0]) - 40.0) < 0.5
+    assert find_blobs(m, BlobConfig(drop_border_blobs=False)).centroids_px.shape[0] == 2
+    # local_blobs: a hand partly outside the right image (its left border) is missing
+    points = TRUTH.clone()
+    uv = rig.project(points)
+    f = float(rig.left.K[0, 0])
+    disparity = float(uv[2, 0, 0] - uv[2, 1, 0])
+    points[2, 0] += (disparity + 2.0 - float(uv[2, 0, 0])) * float(points[2, 2]) / f  # right-image u ~ 2 px
+    skin = _skin(_scene(rig, points=points)[0])
+    cut = local_blobs(skin, rig, points.float(), RADII_MM)
+    assert cut.present.tolist() == [True, True, False]
+    kept = local_blobs(skin, rig, points.float(), RADII_MM, off_border=False, row_edges=False)  # centroids
+    assert bool(kept.present[2]) and (kept.positions_mm[2].double() - points[2]).norm() > 200.0

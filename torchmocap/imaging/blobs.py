@@ -116,7 +116,7 @@ def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
     Args:
         mask: ``[H, W]`` or ``[1, H, W]`` skin mask (float {0, 1}, bool or uint8; tensor or array).
         config: ``min_area_px``, ``max_area_px``, ``max_aspect``, ``connectivity``,
-            ``max_candidates`` (the largest regions are kept).
+            ``max_candidates`` (the largest regions are kept), ``drop_border_blobs``.
     Returns:
         :class:`Blobs`, sorted by decreasing area, at most ``config.max_candidates`` of them.
     """
@@ -129,6 +129,10 @@ def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
     w, h = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
     aspect = torch.maximum(w, h) / torch.minimum(w, h)
     keep = (area >= config.min_area_px) & (area <= config.max_area_px) & (aspect <= config.max_aspect)
+    if config.drop_border_blobs:
+        H, W = m.shape
+        x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+        keep &= (x > 0) & (y > 0) & (x + w < W) & (y + h < H)
     idx = torch.nonzero(keep).flatten()
     idx = idx[torch.argsort(area[idx], descending=True, stable=True)][: config.max_candidates]
     return Blobs(cent[idx], area[idx], stats[idx, :4])

@@ -140,6 +140,11 @@ class BlobConfig:
     touches the blob in one image only) from the centroid of the smaller of the two; False: the
     two centroids, as the paper.
     """
+    drop_border_blobs: bool = True
+    """A skin region touching the image border is dropped (both the global and the local
+    search): the part outside the image moves its centroid and row ends, hence the triangulated
+    depth (a hand at the left edge of the left image is partly outside the right one: ~600 mm
+    off). The paper has no such step."""
 
     def __post_init__(self) -> None:
         if not (0 <= self.min_area_px <= self.max_area_px):

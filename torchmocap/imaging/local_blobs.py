@@ -64,6 +64,14 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_ar
     return cents[k] + np.array([x0, y0]), area, (v + y0, u_first + x0, u_last + x0), whole
 
 
+def _touches_border(rows, size) -> bool:
+    """Whether a component's ``rows = (v, u_first, u_last)`` reach the edge of an image of
+    ``size = (H, W)``."""
+    v, u_first, u_last = rows
+    H, W = size
+    return bool(v.min() == 0 or v.max() == H - 1 or u_first.min() == 0 or u_last.max() == W - 1)
+
+
 def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, min_rows: int = 3):
     """The horizontal shift ``u_left - u_right`` of one blob between the two images, from the
     first and last column of each of its rows, robust to a part the blob has in one image only.
@@ -99,7 +107,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
                 hand_area_ratio: float = 1.6, hands_off_face: bool = True,
-                one_hand_per_blob: bool = True) -> BlobObservation:
+                one_hand_per_blob: bool = True, off_border: bool = True) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -126,6 +134,9 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         one_hand_per_blob: when both hands end on one whole component in either image (the
             hands overlap in a side view, the nearer hides the other), only the hand whose
             prediction is nearer the blob (left image) keeps it; the other is missing.
+        off_border: a blob that touches the image border in either image is missing: the
+            part outside moves its centroid and row ends, hence its depth (a hand at the left
+            edge of the left image is half outside the right one: 600 mm off).
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
@@ -154,6 +165,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc,
                                  whole_labels[c]) for c in range(2)]
         if any(f is None for f in found):
+            continue
+        if off_border and any(_touches_border(f[2], masks.shape[1:]) for f in found):
             continue
         if k == 0:
             face_components = (found[0][3], found[1][3])
