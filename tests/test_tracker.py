@@ -208,7 +208,7 @@ def test_shoulder_pair_prior_against_the_formula():
 def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
     """A globally matched blob on the pixels of one the local search found (matched to another
     partner: elsewhere in depth) is not given to a missing row; the same blob elsewhere is."""
-    from torchmocap import tracker as tracker_module
+    from torchmocap import tracker_blobs as tracker_module
     from torchmocap.camera import StereoRig
     from torchmocap.imaging import BlobObservation
     from torchmocap.imaging.blobs import MatchedBlobs

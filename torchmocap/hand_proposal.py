@@ -19,9 +19,10 @@ from .body import BodyModel
 from .body.arm_ik import arm_to_point
 from .imaging import BlobObservation
 
-__all__ = ["HandProposal"]
+__all__ = ["ARM_JOINTS", "SIDES", "HandProposal"]
 
 ARM_JOINTS = ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")
+"""The arm DOFs of ``body.skeleton``, shoulder to elbow (``{side}_{joint}``)."""
 SIDES = ("left", "right")
 
 

@@ -8,7 +8,6 @@ and writes the outputs and an overlay video to ``./torchmocap-out/``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
