@@ -1,10 +1,9 @@
-# Ours, the most accurate: the paper preset with an annealed particle filter (Deutscher, Blake
-# & Reid 2000; the paper's §6 names it as future work): 3 layers a frame, the first with 1.5
-# times the motion noise, each later one with 1/sqrt(2) of the one before, each resampling
-# with an exponent chosen for a 50% survival rate; still N = 1000 particles and Eq. 10, at
-# about 3 times the paper preset's filter time. And each arm's noise amplified by its hand
-# blob's distance from the last estimate / 150 mm (at most 3x), for fast arm swings, and a
-# soft limit on raising an arm by shoulder flexion and abduction at once (1.2 rad).
+# Ours, the most accurate on average: the paper preset with an annealed particle filter
+# (Deutscher, Blake & Reid 2000; the paper's §6 names it as future work): 3 layers a frame, the
+# first with the paper's motion noise, each later one with 1/sqrt(2) of the one before, each
+# resampling with an exponent chosen for a 50% survival rate; still N = 1000 particles and
+# Eq. 10, at about 3 times the paper preset's filter time. And a soft limit on raising an arm
+# by shoulder flexion and abduction at once (1.2 rad).
 body:
   kind: upper17
   edge_spacing_px: 1.0
@@ -61,7 +60,7 @@ cues:
   per_camera: true
 filter:
   particles: 1000
-  amplification: 1.5
+  amplification: 1.0
   annealing_layers: 3
   survival_rate: 0.5
   noise_decay: 0.7071067811865476
@@ -80,7 +79,7 @@ tracker:
   lost_confidence: 0.2
   lost_frames: 15
   blob_gate_mm: 400.0
-  adaptive_noise_mm: 150.0
+  adaptive_noise_mm: 0.0
   adaptive_noise_max: 3.0
   shoulder_pair_limit_rad: 1.2
   shoulder_pair_sigma_rad: 0.15

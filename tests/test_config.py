@@ -12,8 +12,7 @@ def test_paper_preset_equals_defaults():
 
 @pytest.mark.parametrize("name, changes", [
     ("partitioned.yaml", {("tracker", "partitioned"): True}),
-    ("annealed.yaml", {("filter", "annealing_layers"): 3, ("filter", "amplification"): 1.5,
-                       ("tracker", "adaptive_noise_mm"): 150.0, ("tracker", "shoulder_pair_limit_rad"): 1.2}),
+    ("annealed.yaml", {("filter", "annealing_layers"): 3, ("tracker", "shoulder_pair_limit_rad"): 1.2}),
     ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("tracker", "compile"): True}),
 ])
 def test_other_presets_differ_from_the_paper_only_where_they_say(name, changes):
