@@ -69,7 +69,8 @@ def test_the_fraction_of_moved_particles_and_the_batched_rows():
     bent = q[:, 0].clone()
     for side in ("left", "right"):
         bent[:, model.dof_names.index(f"{side}_elbow")] = 1.4
-    hands = model.keypoints(bent)[:, [6, 10]] + 40.0  # [S, 2, 3]: reachable from most particles
+    hand_points = [model.keypoint_names.index(f"{side}_hand") for side in ("left", "right")]
+    hands = model.keypoints(bent)[:, hand_points] + 40.0  # [S, 2, 3]: reachable from most particles
     present = torch.tensor([[True, True], [True, False]])
     blobs = BlobObservation(torch.cat((torch.zeros(S, 1, 3), hands), 1),
                             torch.cat((torch.ones(S, 1, dtype=torch.bool), present), 1),

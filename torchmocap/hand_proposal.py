@@ -19,9 +19,9 @@ from .body import BodyModel
 from .body.arm_ik import arm_to_point
 from .imaging import BlobObservation
 
-__all__ = ["ARM_JOINTS", "SIDES", "HandProposal"]
+__all__ = ["ARM_DOFS", "SIDES", "HandProposal"]
 
-ARM_JOINTS = ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")
+ARM_DOFS = ("shoulder_flex", "shoulder_abd", "shoulder_rot", "elbow")
 """The arm DOFs of ``body.skeleton``, shoulder to elbow (``{side}_{joint}``)."""
 SIDES = ("left", "right")
 
@@ -42,7 +42,7 @@ class HandProposal:
         dev = model.lower.device
         self.model = model
         self.fraction = float(fraction)
-        self.arm_cols = torch.tensor([[names.index(f"{side}_{j}") for j in ARM_JOINTS] for side in SIDES], device=dev)
+        self.arm_cols = torch.tensor([[names.index(f"{side}_{j}") for j in ARM_DOFS] for side in SIDES], device=dev)
         self.pelvis_link = links.index("pelvis")
         self.upper_arm_links = torch.tensor([links.index(f"{side}_upper_arm") for side in SIDES], device=dev)
         self.sign = torch.tensor([1.0, -1.0], device=dev)  # the skeleton's left / right axis sign
@@ -60,12 +60,13 @@ class HandProposal:
             q: ``[..., N, D]`` propagated particles (within the limits).
             hands_mm: ``[..., 2, 3]`` left and right hand blob positions (left camera frame).
             present: ``[..., 2]`` bool, which blobs were seen (the others move no arm).
-            generator: picks the particles (``fraction`` of each arm, independently).
+            generator: picks the particles (``fraction`` of each arm, independently); on
+                ``q``'s device, as the model (its index tensors are fixed at construction).
         Returns:
             ``[..., N, D]``, clamped to the limits.
         """
         *lead, N, D = q.shape
-        poses = self.model.link_poses(q.reshape(-1, D)).reshape(*lead, N, -1, 4, 4)
+        poses = self.model.link_poses(q.reshape(-1, D)).reshape(*lead, N, -1, 4, 4).to(q.dtype)
         R_torso = poses[..., self.pelvis_link, None, :3, :3].expand(*lead, N, 2, 3, 3)  # [..., N, 2, 3, 3]
         shoulders = poses[..., self.upper_arm_links, :3, 3]  # [..., N, 2, 3]
         arm_q = q[..., self.arm_cols]  # [..., N, 2, 4]

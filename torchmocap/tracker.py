@@ -28,7 +28,7 @@ from .config import ConfigError, TrackConfig
 from .cues import Likelihood
 from .filters import ParticleFilter, StepResult, partitioned_step
 from .filters.config import FilterConfig
-from .hand_proposal import ARM_JOINTS, SIDES, HandProposal
+from .hand_proposal import ARM_DOFS, SIDES, HandProposal
 from .tracker_blobs import TrackerBlobs
 from .tracker_likelihood import FAST_PATH_TERMS, TrackerLikelihood
 from .imaging import BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, find_shirt
@@ -134,9 +134,10 @@ class Tracker(TrackerLikelihood, TrackerBlobs):
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
         self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
                                                 for side in ("left", "right")], device=self.device)
-        self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_JOINTS] for side in SIDES])
+        self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_DOFS] for side in SIDES])
         self.partitions = self._make_partitions() if t.partitioned else None
-        self.hand_proposal = HandProposal(self.model, t.hand_proposal_fraction) if t.hand_proposal_fraction > 0 else None
+        self.hand_proposal = (HandProposal(self.model, t.hand_proposal_fraction)
+                              if t.hand_proposal_fraction > 0 else None)
         self.skin_background = SkinBackground() if t.skin_background else None
         subject = self.model.subject
         # radii (mm) of the skin regions the blobs are: face (smaller than the head: hair), hands

@@ -61,7 +61,7 @@ class TrackerBlobs:
             local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
                                 area_factor=(4.0, 2.5, 2.5),  # the face blob includes the neck
                                 row_edges=self.config.blobs.row_edge_disparity,
-                                off_border=self.config.blobs.drop_border_blobs)
+                                drop_border_blobs=self.config.blobs.drop_border_blobs)
             if bool(local.present.all()):
                 return local
             return merge_blobs(local, self._fallback_blobs(skin, predicted, local))
@@ -74,7 +74,7 @@ class TrackerBlobs:
             head = local_blobs(skin, self.rig, predicted, radii, active=torch.tensor([True, False, False]),
                                max_epipolar_px=self.config.blobs.max_epipolar_px, window_factor=3.0,
                                row_edges=self.config.blobs.row_edge_disparity,
-                               off_border=self.config.blobs.drop_border_blobs)
+                               drop_border_blobs=self.config.blobs.drop_border_blobs)
             # hands from the global search only within arm's reach of the shirt's shoulders
             reach = s.upper_arm_length + s.forearm_length + s.hand_length + 150.0
             shoulders = shirt.top_mm[None] + torch.tensor([[s.shoulder_width / 2, 0.0, 0.0],

@@ -57,8 +57,8 @@ class TrackerConfig:
     shoulder-to-blob distance, the shoulder rotated least from the particle's own), chosen at
     random per arm, after the noise and before the weighing (``filters.step``'s ``propose``).
     Plain Gaussian noise cannot follow an arm that swings ~0.2 rad a frame in two joints at
-    once; the blob says where the hand went. Rows whose blob is missing or out of the
-    particle's reach are left alone. Not applied by partitioned sampling."""
+    once; the blob says where the hand went. Arms whose blob is missing, or more than 150 mm
+    beyond the particle's arm length, are left alone. Partitioned sampling uses it only in its start-up phase."""
     upright_sigma_rad: float = 0.2
     """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
     The silhouette barely changes when the torso leans toward the camera, so without a prior the

@@ -5,7 +5,8 @@ import math
 import torch
 
 from torchmocap.body import BodyModel
-from torchmocap.body.arm_ik import arm_to_point, minimal_rotation, shoulder_angles, shoulder_rotation
+from torchmocap.body.arm_ik import (arm_to_point, hand_in_shoulder_frame, minimal_rotation, shoulder_angles,
+                                     shoulder_rotation)
 
 
 def _axis_angle(axis, angle):
@@ -75,5 +76,28 @@ def test_arm_to_point_puts_the_models_hand_on_the_target():
         new_hand = model.keypoints(solved)[:, model.keypoint_names.index(f"{side}_hand")]
         err = (new_hand - hand).norm(dim=-1)
         assert err.max() < 1.0, err.max()
-        # the elbow is the truth's (the distance fixes it); the shoulder rotation changed least
+        # the elbow is the truth's (the distance fixes it); the shoulder rotation changed least:
+        # by the angle between the old and the new hand direction (seen from the shoulder)
         assert torch.allclose(arm[:, 3], truth[:, cols[3]], atol=2e-3)
+        signs = torch.full((N,), sign, dtype=torch.float64)
+        R_old = shoulder_rotation(*start[:, cols[:3]].double().unbind(-1), signs)
+        R_new = shoulder_rotation(*arm[:, :3].double().unbind(-1), signs)
+        turned = torch.acos((((R_new @ R_old.transpose(-1, -2)).diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
+        R_torso = start_links[:, pelvis, :3, :3].double()
+        old_dir = R_torso @ R_old @ hand_in_shoulder_frame(arm[:, 3].double(), s.upper_arm_length,
+                                                           s.forearm_length + s.hand_length)[..., None]
+        new_dir = (hand - start_links[:, upper, :3, 3]).double()[..., None]
+        between = torch.acos(torch.nn.functional.cosine_similarity(old_dir[..., 0], new_dir[..., 0], dim=-1).clamp(-1, 1))
+        assert torch.allclose(turned, between, atol=5e-3)
+
+
+def test_minimal_rotation_of_opposite_and_zero_directions():
+    u = torch.tensor([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    v = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], dtype=torch.float64)
+    axis = torch.tensor([[0.0, 1.0, 0.0]] * 3, dtype=torch.float64)
+    R = minimal_rotation(u, v, axis_if_opposite=axis)
+    assert torch.isfinite(R).all()
+    torch.testing.assert_close(R[0], _axis_angle((0, 1, 0), math.pi))  # a half turn about the axis
+    torch.testing.assert_close(R[1], torch.eye(3, dtype=torch.float64))  # same direction
+    torch.testing.assert_close(R[2], torch.eye(3, dtype=torch.float64))  # zero: undefined, none
+    torch.testing.assert_close(minimal_rotation(u[:1], v[:1])[0], torch.eye(3, dtype=torch.float64))

@@ -207,3 +207,4 @@ def test_proposal_moves_particles_before_they_are_weighed():
     calls.clear()
     annealed = annealed_step(q, None, fn, sig, None, None, _gen(9), layers=3, propose=to_origin)
     assert len(calls) == 1 and annealed.q.shape == q.shape
+    torch.testing.assert_close(calls[0], reference.q)  # the first layer's propagated particles

@@ -329,5 +329,5 @@ def test_blobs_touching_the_image_border_are_dropped(rig):
     skin = _skin(_scene(rig, points=points)[0])
     cut = local_blobs(skin, rig, points.float(), RADII_MM)
     assert cut.present.tolist() == [True, True, False]
-    kept = local_blobs(skin, rig, points.float(), RADII_MM, off_border=False, row_edges=False)  # centroids
+    kept = local_blobs(skin, rig, points.float(), RADII_MM, drop_border_blobs=False, row_edges=False)  # centroids
     assert bool(kept.present[2]) and (kept.positions_mm[2].double() - points[2]).norm() > 200.0

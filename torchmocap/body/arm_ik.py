@@ -45,7 +45,11 @@ def _wrap(a: torch.Tensor) -> torch.Tensor:
 
 def shoulder_angles(R: torch.Tensor, sign: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
     """``[..., 3]`` (flex, abd, rot) with ``shoulder_rotation(...) == R [..., 3, 3]``: of the two
-    Y-X-Z decompositions, the one nearest ``near [..., 3]`` (angles wrapped to within pi of it)."""
+    Y-X-Z decompositions, the one nearest ``near [..., 3]`` (angles wrapped to within pi of it).
+
+    Not the one within the joint limits: when the nearest is outside them, the other is a
+    different arm configuration altogether, and the nearest clamped to the limits was measured
+    the better proposal (acceptance scenes, cmu_002_05's overhead swings)."""
     beta = torch.asin((-R[..., 1, 2]).clamp(-1.0, 1.0))
     alpha = torch.atan2(R[..., 0, 2], R[..., 2, 2])
     gamma = torch.atan2(R[..., 1, 0], R[..., 1, 1])
@@ -57,11 +61,15 @@ def shoulder_angles(R: torch.Tensor, sign: torch.Tensor, near: torch.Tensor) -> 
     return torch.where(pick_second, second, first)
 
 
-def minimal_rotation(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+def minimal_rotation(u: torch.Tensor, v: torch.Tensor, axis_if_opposite: torch.Tensor | None = None) -> torch.Tensor:
     """``[..., 3, 3]`` the smallest rotation taking direction ``u [..., 3]`` onto ``v [..., 3]``
-    (Rodrigues; the identity where they are opposite, which has no unique answer)."""
-    u = u / torch.linalg.norm(u, dim=-1, keepdim=True)
-    v = v / torch.linalg.norm(v, dim=-1, keepdim=True)
+    (Rodrigues: I + K + K^2 / (1 + cos) with K the cross product matrix of u x v).
+
+    Within ~2.6 deg of opposite directions (cos < -0.999) that form is unstable and the axis
+    ill-defined: a half turn about ``axis_if_opposite [..., 3]`` (a unit vector perpendicular to
+    ``u``) if given, else the identity. A zero ``u`` or ``v`` gives the identity."""
+    u = u / torch.linalg.norm(u, dim=-1, keepdim=True).clamp(min=1e-9)
+    v = v / torch.linalg.norm(v, dim=-1, keepdim=True).clamp(min=1e-9)
     axis = torch.cross(u, v, dim=-1)
     c = (u * v).sum(-1)[..., None, None]
     zero = torch.zeros_like(axis[..., 0])
@@ -70,7 +78,15 @@ def minimal_rotation(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
                      torch.stack((-axis[..., 1], axis[..., 0], zero), -1)), -2)
     eye = torch.eye(3, dtype=u.dtype, device=u.device).expand_as(K)
     R = eye + K + K @ K / (1.0 + c).clamp(min=1e-6)
-    return torch.where(c > -0.999, R, eye)
+    if axis_if_opposite is None:
+        fallback = eye
+    else:
+        a = axis_if_opposite / torch.linalg.norm(axis_if_opposite, dim=-1, keepdim=True).clamp(min=1e-9)
+        fallback = 2.0 * a[..., :, None] * a[..., None, :] - eye  # a half turn about a
+    opposite = c < -0.999
+    R = torch.where(opposite, fallback, R)
+    zero_input = (u.abs().sum(-1) == 0) | (v.abs().sum(-1) == 0)
+    return torch.where(zero_input[..., None, None], eye, R)
 
 
 def hand_in_shoulder_frame(elbow: torch.Tensor, upper_mm: float, lower_mm: float) -> torch.Tensor:
@@ -92,13 +108,14 @@ def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_
         arm_q: ``[..., 4]`` the current (flex, abd, rot, elbow) (rad).
         sign: ``[...]`` +1 left arm, -1 right arm.
         upper_mm, lower_mm: shoulder to elbow, elbow to hand.
-        elbow_max: the elbow's upper limit (a nearer target than it allows is reached along the
-            right direction, not at the right distance).
+        elbow_max: the elbow's upper limit (a target nearer the shoulder than it allows is
+            pointed at with the elbow at its limit).
         reach_margin_mm: a target up to this much beyond the arm's length still counts as
             reachable (the straight arm points at it).
     Returns:
-        ``(arm_q [..., 4], reachable [...] bool)``: the new angles (not clamped to the shoulder
-        limits) and whether the target lies within the arm's length (else the hand points at it).
+        ``(arm_q [..., 4], reachable [...] bool)``: the new angles (not clamped to the
+        shoulder's limits) and whether the target lies within the arm's length plus
+        ``reach_margin_mm``.
     """
     p = (R_world_torso.transpose(-1, -2) @ (target_mm - shoulder_mm)[..., None])[..., 0]  # torso frame
     d = torch.linalg.norm(p, dim=-1)
@@ -106,6 +123,8 @@ def arm_to_point(R_world_torso: torch.Tensor, shoulder_mm: torch.Tensor, target_
     elbow = torch.acos(cos_elbow.clamp(-1.0, 1.0)).clamp(max=elbow_max)
     R_now = shoulder_rotation(arm_q[..., 0], arm_q[..., 1], arm_q[..., 2], sign)
     hand_now = (R_now @ hand_in_shoulder_frame(elbow, upper_mm, lower_mm)[..., None])[..., 0]
-    R_new = minimal_rotation(hand_now, p) @ R_now
+    # the upper arm's y axis is perpendicular to the hand's direction (the elbow bends about it)
+    R_new = minimal_rotation(hand_now, p, axis_if_opposite=R_now[..., :, 1]) @ R_now
     angles = shoulder_angles(R_new, sign, arm_q[..., :3])
-    return torch.cat((angles, elbow[..., None]), -1), d <= upper_mm + lower_mm + reach_margin_mm
+    reachable = d <= upper_mm + lower_mm + reach_margin_mm
+    return torch.cat((angles, elbow[..., None]), -1), reachable

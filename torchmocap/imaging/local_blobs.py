@@ -107,7 +107,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
                 hand_area_ratio: float = 1.6, hands_off_face: bool = True,
-                one_hand_per_blob: bool = True, off_border: bool = True) -> BlobObservation:
+                one_hand_per_blob: bool = True, drop_border_blobs: bool = True) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -134,9 +134,11 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         one_hand_per_blob: when both hands end on one whole component in either image (the
             hands overlap in a side view, the nearer hides the other), only the hand whose
             prediction is nearer the blob (left image) keeps it; the other is missing.
-        off_border: a blob that touches the image border in either image is missing: the
-            part outside moves its centroid and row ends, hence its depth (a hand at the left
-            edge of the left image is half outside the right one: 600 mm off).
+        drop_border_blobs: a blob that touches the image border in either image (within its
+            search window; ``BlobConfig.drop_border_blobs``) is missing: the part outside moves
+            its centroid and row ends, hence its depth (a hand at the left edge of the left
+            image is half outside the right one: 600 mm off). A larger skin region it has
+            merged with may reach the border elsewhere: that one is not the hand's part.
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
@@ -166,7 +168,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                                  whole_labels[c]) for c in range(2)]
         if any(f is None for f in found):
             continue
-        if off_border and any(_touches_border(f[2], masks.shape[1:]) for f in found):
+        if drop_border_blobs and any(_touches_border(f[2], masks.shape[1:]) for f in found):
             continue
         if k == 0:
             face_components = (found[0][3], found[1][3])
