@@ -14,7 +14,8 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   both cameras (and the FK alone, the link poses);
 - N likelihood evaluations on those edges: map sampling and cue maths (the configured cues,
   Eq. 10 by default) plus the upright prior;
-- one filter step: resample, propagate, FK, projection, likelihood, estimate (with
+- one filter step: resample, propagate, the hand-blob proposal (when configured), FK, projection,
+  likelihood, estimate (with
   ``tracker.compile``, as fast.yaml sets, the FK and edge points compiled: the first call's
   time, compile included, is printed); and the same step
   through the reference path (``cue_inputs`` + ``Likelihood``: ``[N, L, 4, 4]`` poses,
@@ -192,13 +193,16 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         fn = tracker.make_log_likelihood(maps, blobs)
         log_w = fn(q)
         step_gen = torch.Generator(device=dev).manual_seed(0)
-        out["filter_step"] = timed(lambda: tracker.filter.step(q, log_w, fn, step_gen), reps, args.warmup, cuda)
+        # the tracker's hand-blob proposal (tracker.hand_proposal_fraction), as in Tracker.step
+        propose = None if tracker.hand_proposal is None else tracker.hand_proposal.for_blobs(blobs, step_gen)
+        out["filter_step"] = timed(lambda: tracker.filter.step(q, log_w, fn, step_gen, propose=propose), reps,
+                                   args.warmup, cuda)
         fast = tracker.use_fast_path
         tracker.use_fast_path = False  # the reference path (cue_inputs + Likelihood), same frame
         fn_ref = tracker.make_log_likelihood(maps, blobs)
         tracker.use_fast_path = fast
-        out["filter_step_reference"] = timed(lambda: tracker.filter.step(q, log_w, fn_ref, step_gen), reps,
-                                             args.warmup, cuda)
+        out["filter_step_reference"] = timed(lambda: tracker.filter.step(q, log_w, fn_ref, step_gen, propose=propose),
+                                             reps, args.warmup, cuda)
     C, P = len(seq.rig.cameras), tracker.sampler.num_points
     total = out[f"line_{imaging.backend}"]["median_ms"] + out["filter_step"]["median_ms"]
     out.update({
