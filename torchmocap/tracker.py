@@ -132,9 +132,8 @@ class Tracker(TrackerLikelihood, TrackerBlobs):
         self.init_filter = ParticleFilter(init_cfg, sigma, self.model.lower, self.model.upper)
         i = self.model.dof_names.index
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=self.device)
-        self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
-                                                for side in ("left", "right")], device=self.device)
-        self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_DOFS] for side in SIDES])
+        self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_DOFS] for side in SIDES])  # [2 arms, 4]
+        self.shoulder_pair_cols = self.arm_cols[:, :2].to(self.device)  # flexion, abduction
         self.partitions = self._make_partitions() if t.partitioned else None
         self.hand_proposal = (HandProposal(self.model, t.hand_proposal_fraction)
                               if t.hand_proposal_fraction > 0 else None)

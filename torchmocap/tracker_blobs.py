@@ -58,10 +58,7 @@ class TrackerBlobs:
             keep_out = None if predicted is None else self._blob_discs(predicted, radii, skin.shape[-2:])
             skin = self.skin_background.update(skin, keep_out)
         if self.q is not None and self.frames_since_init >= 5:
-            local = local_blobs(skin, self.rig, predicted, radii, max_epipolar_px=self.config.blobs.max_epipolar_px,
-                                area_factor=(4.0, 2.5, 2.5),  # the face blob includes the neck
-                                row_edges=self.config.blobs.row_edge_disparity,
-                                drop_border_blobs=self.config.blobs.drop_border_blobs)
+            local = self._local_blobs(skin, predicted, area_factor=(4.0, 2.5, 2.5))  # the face blob includes the neck
             if bool(local.present.all()):
                 return local
             return merge_blobs(local, self._fallback_blobs(skin, predicted, local))
@@ -71,18 +68,22 @@ class TrackerBlobs:
             guess = shirt.top_mm + torch.tensor([0.0, -(face[2] - 0.1 * s.torso_length), -face[0]])  # top ~ neck - 0.1 torso
             predicted = torch.zeros(3, 3)
             predicted[0] = guess
-            head = local_blobs(skin, self.rig, predicted, radii, active=torch.tensor([True, False, False]),
-                               max_epipolar_px=self.config.blobs.max_epipolar_px, window_factor=3.0,
-                               row_edges=self.config.blobs.row_edge_disparity,
-                               drop_border_blobs=self.config.blobs.drop_border_blobs)
+            head = self._local_blobs(skin, predicted, active=torch.tensor([True, False, False]), window_factor=3.0)
             # hands from the global search only within arm's reach of the shirt's shoulders
-            reach = s.upper_arm_length + s.forearm_length + s.hand_length + 150.0
+            reach = s.arm_reach + 150.0
             shoulders = shirt.top_mm[None] + torch.tensor([[s.shoulder_width / 2, 0.0, 0.0],
                                                            [-s.shoulder_width / 2, 0.0, 0.0]])
             near = torch.cdist(blobs.positions_mm[1:], shoulders).min(-1).values < reach
             keep = torch.cat((torch.tensor([False]), near))
             blobs = merge_blobs(head, blobs.only(keep))
         return blobs
+
+    def _local_blobs(self, skin: torch.Tensor, predicted: torch.Tensor, **options) -> BlobObservation:
+        """``imaging.local_blobs`` around ``predicted [3, 3]`` with the configured blob settings
+        (``options``: its per-call arguments)."""
+        b = self.config.blobs
+        return local_blobs(skin, self.rig, predicted, self.blob_radii_mm, max_epipolar_px=b.max_epipolar_px,
+                           row_edges=b.row_edge_disparity, drop_border_blobs=b.drop_border_blobs, **options)
 
     def _blob_discs(self, points_mm: torch.Tensor, radii_mm, size) -> torch.Tensor:
         """``[C, 1, H, W]`` bool: discs of 2.5 projected radii around ``points_mm [3, 3]``."""
@@ -114,7 +115,7 @@ class TrackerBlobs:
         names = self.model.keypoint_names
         anchors = torch.stack((predicted[0], kp[names.index("left_shoulder")], kp[names.index("right_shoulder")]))
         # + 250 mm: a fast swing drags the estimate's torso, and its shoulder, with it
-        reach = s.upper_arm_length + s.forearm_length + s.hand_length + 250.0
+        reach = s.arm_reach + 250.0
         limits = torch.tensor([self.config.tracker.blob_gate_mm, reach, reach])
         allowed = torch.cdist(anchors, X) <= limits[:, None]  # [3, K]
         allowed[1:] &= torch.linalg.norm(X - predicted[0], dim=-1) >= 200.0

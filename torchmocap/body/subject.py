@@ -64,6 +64,11 @@ class SubjectMeasurements:
                 unit = "" if f.name in RATIOS else " of mm"
                 raise SubjectError(f"subject measurement '{f.name}' must be a positive finite number{unit}, got {value!r}")
 
+    @property
+    def arm_reach(self) -> float:
+        """Shoulder to hand tip with the arm straight (mm)."""
+        return self.upper_arm_length + self.forearm_length + self.hand_length
+
     def scaled(self, factor: float) -> "SubjectMeasurements":
         """All lengths multiplied by ``factor`` (a taller or shorter person); ratios stay."""
         return SubjectMeasurements(**{k: v if k in RATIOS else v * factor for k, v in asdict(self).items()})

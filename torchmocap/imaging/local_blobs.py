@@ -103,6 +103,19 @@ def row_edge_disparity(rows_left, rows_right, dv: int, inlier_px: float = 1.5, m
     return float(d[keep].mean())
 
 
+def _triangulation_pair(found, dv: float, row_edges: bool) -> list:
+    """The left and right pixel to triangulate one blob from: its two centroids, or (with
+    ``row_edges`` and a majority shift) the centroid of the smaller of its two components and
+    the row-end disparity (``row_edge_disparity``; ``dv`` = v_right - v_left, px)."""
+    shift = row_edge_disparity(found[0][2], found[1][2], int(round(dv))) if row_edges else None
+    if shift is None:
+        return [found[0][0], found[1][0]]
+    left_minus_right = np.array([shift, -dv])
+    if found[0][1] <= found[1][1]:
+        return [found[0][0], found[0][0] - left_minus_right]
+    return [found[1][0] + left_minus_right, found[1][0]]
+
+
 def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, active=None,
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
@@ -155,7 +168,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     centroids = torch.zeros(3, 2, 2)
     areas = torch.zeros(3, 2)
     area_factors = np.broadcast_to(np.asarray(area_factor, dtype=float), (3,))
-    rows, found_px, found_areas, triangulated_px = [], [], [], []
+    found_rows: dict[int, tuple] = {}  # row -> (centroids [2 cameras], areas [2], triangulation pair)
     face_components = (None, None)  # the face's whole component in each image, once found
     hand_components: dict[int, tuple] = {}  # hand row -> (whole components, px from its prediction)
     for k in range(3):  # the three named blobs (host-side image work, not the particle path)
@@ -170,43 +183,33 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             continue
         if drop_border_blobs and any(_touches_border(f[2], masks.shape[1:]) for f in found):
             continue
+        components = (found[0][3], found[1][3])
         if k == 0:
-            face_components = (found[0][3], found[1][3])
-        elif hands_off_face and any(f[3] == face for f, face in zip(found, face_components)):
-            continue
-        if k > 0 and max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
-            continue
-        if k > 0:
-            components, gap = (found[0][3], found[1][3]), float(np.linalg.norm(found[0][0] - uv[k, 0].numpy()))
+            face_components = components
+        else:
+            if hands_off_face and any(a == b for a, b in zip(components, face_components)):
+                continue
+            if max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
+                continue
+            gap = float(np.linalg.norm(found[0][0] - uv[k, 0].numpy()))
             other = hand_components.get(3 - k)
             if one_hand_per_blob and other is not None and any(a == b for a, b in zip(components, other[0])):
                 if gap >= other[1]:
                     continue  # the other hand, nearer its prediction, keeps the blob
-                i = rows.index(3 - k)
-                for found_list in (rows, found_px, found_areas, triangulated_px):
-                    del found_list[i]
+                del found_rows[3 - k]
             hand_components[k] = (components, gap)
-        rows.append(k)
-        found_px.append([found[0][0], found[1][0]])
-        found_areas.append([found[0][1], found[1][1]])
         dv = float(uv[k, 1, 1] - uv[k, 0, 1])  # the rig's vertical offset near the prediction
-        shift = row_edge_disparity(found[0][2], found[1][2], int(round(dv))) if row_edges else None
-        if shift is None:
-            triangulated_px.append(found_px[-1])
-        else:
-            left_minus_right = np.array([shift, -dv])
-            if found[0][1] <= found[1][1]:
-                triangulated_px.append([found[0][0], found[0][0] - left_minus_right])
-            else:
-                triangulated_px.append([found[1][0] + left_minus_right, found[1][0]])
-    if rows:  # the epipolar check (on the centroids) and triangulation of all found pairs at once
-        centres = torch.tensor(np.asarray(found_px), dtype=torch.float64)  # [R, 2 cameras, 2]
+        found_rows[k] = ([found[0][0], found[1][0]], [found[0][1], found[1][1]],
+                         _triangulation_pair(found, dv, row_edges))
+    if found_rows:  # the epipolar check (on the centroids) and triangulation of all found pairs at once
+        rows = list(found_rows)
+        centres = torch.tensor(np.asarray([found_rows[k][0] for k in rows]), dtype=torch.float64)  # [R, 2, 2]
         ok = rig64.epipolar_distance(centres[:, 0], centres[:, 1]) <= max_epipolar_px
-        pairs = torch.tensor(np.asarray(triangulated_px), dtype=torch.float64)
+        pairs = torch.tensor(np.asarray([found_rows[k][2] for k in rows]), dtype=torch.float64)
         X = rig64.triangulate(pairs[:, 0], pairs[:, 1]).float()
         idx = torch.tensor(rows)[ok]
         positions[idx] = X[ok]
         present[idx] = True
         centroids[idx] = pairs[ok].float()
-        areas[idx] = torch.tensor(found_areas, dtype=torch.float32)[ok]
+        areas[idx] = torch.tensor([found_rows[k][1] for k in rows], dtype=torch.float32)[ok]
     return BlobObservation(positions, present, centroids, areas)
