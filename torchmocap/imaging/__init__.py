@@ -17,5 +17,6 @@ from .skin_background import SkinBackground
 
 __all__ = ["ShirtAnchor", "SkinBackground", "attached_to_shirt", "find_shirt", "local_blobs",
     "BLOB_NAMES", "BlobConfig", "BlobDetector", "BlobObservation", "Blobs", "ImageLine", "ImageMaps",
-    "ImagingConfig", "MatchedBlobs", "assign_nearest", "detect_blobs", "matched_blobs", "find_blobs", "in_interval", "label_blobs", "match_blobs", "rgb_to_hsi",
+    "ImagingConfig", "MatchedBlobs", "assign_nearest", "detect_blobs", "find_blobs", "in_interval", "label_blobs",
+    "match_blobs", "matched_blobs", "rgb_to_hsi",
 ]
