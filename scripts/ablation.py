@@ -4,8 +4,8 @@
     python scripts/ablation.py --suite SUITE --particles 100 300 1000 3000 \\
         --likelihoods eq2 eq6 eq3 eq9 eq2+eq3 eq6+eq9 --runs 3 --out ablation
 
-For every likelihood x N it runs ``torchmocap.evaluate.evaluate`` on the suite (every sequence
-with ground truth, seeds 0..R-1; --batched / --serial as in ``torchmocap.evaluate``) into
+For every likelihood x N it runs ``torchmocap.evaluation.suite.evaluate`` on the suite (every sequence
+with ground truth, seeds 0..R-1; --batched / --serial as in ``torchmocap.evaluation.suite``) into
 OUT/<likelihood>/N<N>/, then writes OUT/ablation.md (tables), OUT/ablation.csv,
 OUT/ablation.json and OUT/ablation.png (MPJPE and PCK@100 against N, log x axis, one line per
 likelihood, whiskers: std over runs).
@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.config import load_config, replace_path  # noqa: E402
 from torchmocap.cues import parse_likelihood  # noqa: E402
-from torchmocap.evaluate import evaluate  # noqa: E402
+from torchmocap.evaluation.suite import evaluate  # noqa: E402
 
 KEYS = ("mpjpe_mm", "mpjpe_after_init_mm", "pck100", "frames_to_init", "lost_frames_after_init", "fps")
 

@@ -29,7 +29,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.config import load_config, replace_path  # noqa: E402
-from torchmocap.evaluate import aggregate, expand_sequences, make_jobs, measure_run, run_batched, run_serial  # noqa: E402
+from torchmocap.evaluation.suite import aggregate, expand_sequences, make_jobs, measure_run, run_batched, run_serial  # noqa: E402
 
 
 def render_default(root: Path, seconds: float, size) -> list[Path]:

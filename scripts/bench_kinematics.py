@@ -14,7 +14,7 @@ import time
 import torch
 
 from torchmocap.body import BodyModel
-from torchmocap.camera import StereoRig
+from torchmocap.geometry.camera import StereoRig
 
 
 def time_ms(fn, repeats: int, warmup: int = 3) -> float:

@@ -59,9 +59,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from torchmocap.config import load_config, replace_path  # noqa: E402
 from torchmocap.cues import sample_map  # noqa: E402
 from torchmocap.imaging import ImageLine  # noqa: E402
-from torchmocap.io import open_sequence  # noqa: E402
-from torchmocap.tracker import Tracker  # noqa: E402
-from torchmocap.tracker_likelihood import split_particles  # noqa: E402
+from torchmocap.sources import open_sequence  # noqa: E402
+from torchmocap.tracking.tracker import Tracker  # noqa: E402
+from torchmocap.tracking.likelihood import split_particles  # noqa: E402
 
 PAPER = {"line_kornia": 14.0, "fk_proj": 23.0, "likelihood": 29.0, "total": 66.0}
 """Table 1 of the paper: N = 1000, 3 GHz CPU (one thread), ms."""

@@ -5,12 +5,12 @@
 
 BOARDS/ holds left/ and right/ with one image of each pair under the same name (or in the same
 sorted order). Prints the RMS reprojection error and the pairs where the board was not found.
-The work is done by :mod:`torchmocap.calibration`.
+The work is done by :mod:`torchmocap.geometry.calibration`.
 """
 
 import sys
 
-from torchmocap.calibration import main
+from torchmocap.geometry.calibration import main
 
 if __name__ == "__main__":
     sys.exit(main())

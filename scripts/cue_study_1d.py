@@ -34,7 +34,7 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from torchmocap.cuestudy import (  # noqa: E402
+from torchmocap.evaluation.cue_study import (  # noqa: E402
     CUE_NAMES,
     LOG_LIKELIHOODS,
     CueStudyConfig,

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.batch_tracker import BatchTracker, batch_key
+from torchmocap.tracking.batch import BatchTracker, batch_key
 from torchmocap.config import ConfigError, TrackConfig, replace_path
-from torchmocap.io import open_sequence
+from torchmocap.sources import open_sequence
 from torchmocap.metrics import per_frame_error_mm
 from torchmocap.synth.scene import make_scene
-from torchmocap.tracker import Tracker
+from torchmocap.tracking.tracker import Tracker
 
 SCENES = {"wave": ("procedural:wave", "clean", 3), "turn": ("procedural:turn", "clean", 3)}
 

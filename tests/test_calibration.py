@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.calibration import board_points, calibrate_stereo, find_corners, list_image_pairs, main
-from torchmocap.camera import CalibrationError, load_calib
+from torchmocap.geometry.calibration import board_points, calibrate_stereo, find_corners, list_image_pairs, main
+from torchmocap.geometry.camera import CalibrationError, load_calib
 from torchmocap.synth.chessboard import Board, BoardRenderer, random_board_poses, write_board_pairs
 from torchmocap.synth.scene import SceneConfig, make_rig
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.camera import CalibrationError, StereoRig, load_calib, load_opencv_stereo, save_calib
+from torchmocap.geometry.camera import CalibrationError, StereoRig, load_calib, load_opencv_stereo, save_calib
 
 
 def make_rig(dist_left, dist_right):

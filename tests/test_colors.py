@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
-from torchmocap.colors import ColorError, interval_from_samples, learn_colors, main
+from torchmocap.imaging.colors import ColorError, interval_from_samples, learn_colors, main
 from torchmocap.config import load_config
 from torchmocap.imaging import ImageLine, ImagingConfig
-from torchmocap.io import open_sequence
+from torchmocap.sources import open_sequence
 from torchmocap.synth.scene import make_scene
 
 

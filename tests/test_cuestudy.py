@@ -10,7 +10,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from torchmocap.cuestudy import (  # noqa: E402
+from torchmocap.evaluation.cue_study import (  # noqa: E402
     CueStudyConfig,
     condensation_1d,
     iterations_to_goal,

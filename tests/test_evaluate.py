@@ -1,4 +1,4 @@
-"""``python -m torchmocap.evaluate`` on a tiny suite of two scenes: files, tables, numbers."""
+"""``python -m torchmocap.evaluation.suite`` on a tiny suite of two scenes: files, tables, numbers."""
 
 import csv
 import json
@@ -8,8 +8,8 @@ import pytest
 import torch
 import yaml
 
-from torchmocap.evaluate import expand_sequences, load_run, main
-from torchmocap.io import open_sequence
+from torchmocap.evaluation.suite import expand_sequences, load_run, main
+from torchmocap.sources import open_sequence
 from torchmocap.metrics import summarise
 from torchmocap.synth.scene import make_scene
 

@@ -10,9 +10,9 @@ import torch
 
 from torchmocap.body import BodyModel, SubjectMeasurements, save_subject
 from torchmocap.config import BodyConfig, TrackConfig, save_config
-from torchmocap.export import (W_OUT_CAMERA, ExportError, bvh_joint_map, continuous_euler, euler_from_matrix,
+from torchmocap.outputs.export import (W_OUT_CAMERA, ExportError, bvh_joint_map, continuous_euler, euler_from_matrix,
                                load_run, main, read_trc)
-from torchmocap.io.outputs import RunWriter
+from torchmocap.outputs.writer import RunWriter
 from torchmocap.synth.bvh import euler_to_matrix, load_bvh
 
 T = 8

@@ -1,11 +1,11 @@
-"""The hand-blob proposal (torchmocap.hand_proposal): arms moved onto their blobs."""
+"""The hand-blob proposal (torchmocap.tracking.hand_proposal): arms moved onto their blobs."""
 
 import torch
 
 from torchmocap.body import BodyModel
 from torchmocap.body.arm_ik import arm_to_point
-from torchmocap.hand_proposal import HandProposal
-from torchmocap.imaging import BlobObservation
+from torchmocap.tracking.hand_proposal import HandProposal
+from torchmocap.blobs import BlobObservation
 
 
 def _particles(model, N, seed):

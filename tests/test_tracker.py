@@ -7,11 +7,11 @@ import torch
 import pytest
 
 from torchmocap.config import TrackConfig, replace_path
-from torchmocap.io import open_sequence
+from torchmocap.sources import open_sequence
 from torchmocap.metrics import per_frame_error_mm
 from torchmocap.synth.scene import make_scene
 from torchmocap.track import main
-from torchmocap.tracker import Tracker
+from torchmocap.tracking.tracker import Tracker
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +117,7 @@ def test_cli_bad_inputs_give_one_clear_error(scene, tmp_path, capsys):
 def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
     import torch
 
-    from torchmocap import tracker as tracker_module
+    from torchmocap.tracking import tracker as tracker_module
 
     def broken_compile(fn, dynamic=False):
         def compiled(*args):
@@ -134,7 +134,7 @@ def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
 def test_compiled_function_errors_after_a_good_first_call_are_not_swallowed(monkeypatch):
     import torch
 
-    from torchmocap import tracker as tracker_module
+    from torchmocap.tracking import tracker as tracker_module
 
     monkeypatch.setattr(torch, "compile", lambda fn, dynamic=False: fn)  # "compiles" fine
     calls = []
@@ -155,7 +155,7 @@ def test_compiled_function_errors_after_a_good_first_call_are_not_swallowed(monk
 def test_split_particles_gives_equal_blocks_within_the_chunk():
     import torch
 
-    from torchmocap.tracker_likelihood import split_particles
+    from torchmocap.tracking.likelihood import split_particles
 
     q = torch.arange(1000.0)[:, None]
     assert [len(p) for p in split_particles(q, 521)] == [500, 500]
@@ -165,8 +165,8 @@ def test_split_particles_gives_equal_blocks_within_the_chunk():
 
 
 def test_adaptive_noise_amplifies_each_arm_by_its_hand_blob_distance():
-    from torchmocap.camera import StereoRig
-    from torchmocap.imaging import BlobObservation
+    from torchmocap.geometry.camera import StereoRig
+    from torchmocap.blobs import BlobObservation
 
     cfg = replace_path(replace_path(TrackConfig(), "tracker.adaptive_noise_mm", 150.0), "filter.amplification", 1.5)
     tracker = Tracker(cfg, StereoRig.paper_default(320, 240))
@@ -187,7 +187,7 @@ def test_adaptive_noise_amplifies_each_arm_by_its_hand_blob_distance():
 
 
 def test_shoulder_pair_prior_against_the_formula():
-    from torchmocap.camera import StereoRig
+    from torchmocap.geometry.camera import StereoRig
 
     cfg = replace_path(replace_path(TrackConfig(), "tracker.shoulder_pair_limit_rad", 1.2),
                        "tracker.shoulder_pair_sigma_rad", 0.15)
@@ -208,10 +208,10 @@ def test_shoulder_pair_prior_against_the_formula():
 def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
     """A globally matched blob on the pixels of one the local search found (matched to another
     partner: elsewhere in depth) is not given to a missing row; the same blob elsewhere is."""
-    from torchmocap import tracker_blobs as tracker_module
-    from torchmocap.camera import StereoRig
-    from torchmocap.imaging import BlobObservation
-    from torchmocap.imaging.blobs import MatchedBlobs
+    from torchmocap.tracking import blob_search as tracker_module
+    from torchmocap.geometry.camera import StereoRig
+    from torchmocap.blobs import BlobObservation
+    from torchmocap.blobs.detection import MatchedBlobs
 
     rig = StereoRig.paper_default(320, 240)
     tracker = Tracker(TrackConfig(), rig)

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import __version__
-from .body import SubjectError
-from .camera import CalibrationError
-from .config import ConfigError, load_config, replace_path, save_config
-from .io import SequenceError, open_sequence
-from .io.outputs import RunWriter
-from .metrics import summarise
+from torchmocap import __version__
+from torchmocap.body import SubjectError
+from torchmocap.geometry.camera import CalibrationError
+from torchmocap.config import ConfigError, load_config, replace_path, save_config
+from torchmocap.sources import SequenceError, open_sequence
+from torchmocap.outputs.writer import RunWriter
+from torchmocap.metrics import summarise
 
 __all__ = ["main", "track_sequence", "DEFAULT_SCENE"]
 
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--overlay", action="store_true", help="write overlay.mp4 (always on for the demo)")
     ap.add_argument("--max-frames", type=int, default=None, help="track only the first frames")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    from .io.sources import add_source_options  # --side-by-side, --live, --calib, --debug-maps
+    from torchmocap.sources.streams import add_source_options  # --side-by-side, --live, --calib, --debug-maps
     add_source_options(ap)
     return ap
 
@@ -66,7 +66,7 @@ def resolve_config(args):
 def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: int | None = None,
                    quiet: bool = False, log=print) -> dict:
     """Track one sequence folder, writing outputs frame by frame; returns the summary dict."""
-    from .tracker import Tracker
+    from torchmocap.tracking.tracker import Tracker
 
     seq = seq_path if hasattr(seq_path, "frames") else open_sequence(seq_path)  # a folder or a frame source
     out = Path(out_dir)
@@ -76,7 +76,7 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
     n = seq.num_frames if max_frames is None else min(max_frames, seq.num_frames)
     overlay_writer = None
     if overlay:
-        from .viz import OverlayWriter, draw_overlay
+        from torchmocap.viz import OverlayWriter, draw_overlay
         overlay_writer = OverlayWriter(out / "overlay.mp4", seq.fps)
     truth = seq.truth_joints_mm
     estimates = np.full((n, tracker.model.K, 3), np.nan)
@@ -158,13 +158,13 @@ def main(argv=None) -> int:
     try:
         cfg = resolve_config(args)
         out = Path(args.out or "torchmocap-out")
-        from .io.sources import open_cli_source
+        from torchmocap.sources.streams import open_cli_source
         source = open_cli_source(args, cfg, out)  # --side-by-side, --live, --debug-maps; None otherwise
         if source is not None:
             summary = track_sequence(source, out, cfg, overlay=args.overlay, max_frames=args.max_frames,
                                      quiet=args.quiet)
         elif args.seq is None:
-            from .synth.scene import make_scene
+            from torchmocap.synth.scene import make_scene
             with tempfile.TemporaryDirectory(prefix="torchmocap-demo-") as tmp:
                 seq_dir = Path(tmp) / "demo"
                 print(f"rendering the demo scene ({DEFAULT_SCENE['motion']}, {DEFAULT_SCENE['level']}, "

@@ -8,7 +8,7 @@ import torch.nn.functional as F
 
 from torchmocap.body import BodyModel
 from torchmocap.body.edge_grid import FAR, EdgeGrid, group_parts
-from torchmocap.camera import StereoRig
+from torchmocap.geometry.camera import StereoRig
 from torchmocap.cues.edge import pixels_to_grid
 
 

@@ -10,7 +10,7 @@ import torch
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.body.edges import SilhouetteEdges
 from torchmocap.body.skeleton import Primitive
-from torchmocap.camera import StereoRig
+from torchmocap.geometry.camera import StereoRig
 
 SUBJECT = SubjectMeasurements()
 

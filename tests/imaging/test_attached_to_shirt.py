@@ -2,7 +2,7 @@
 
 import torch
 
-from torchmocap.imaging import BlobObservation, attached_to_shirt
+from torchmocap.blobs import BlobObservation, attached_to_shirt
 
 
 def test_a_blob_far_from_the_shirt_is_dropped_and_one_at_the_sleeve_kept():

@@ -5,8 +5,9 @@ import torch
 
 from torchmocap.body import BodyModel
 from torchmocap.config import TrackConfig
-from torchmocap.imaging import BlobDetector, ImageLine
-from torchmocap.io import open_sequence
+from torchmocap.blobs import BlobDetector
+from torchmocap.imaging import ImageLine
+from torchmocap.sources import open_sequence
 from torchmocap.synth.scene import make_scene
 
 

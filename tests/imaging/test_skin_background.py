@@ -4,7 +4,7 @@ import math
 
 import torch
 
-from torchmocap.imaging import SkinBackground
+from torchmocap.blobs import SkinBackground
 
 
 def _frame(face_at=(10, 10)):

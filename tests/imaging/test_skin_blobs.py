@@ -1,14 +1,14 @@
-"""Skin blobs: filtering, stereo matching, triangulation, labelling (torchmocap.imaging.blobs)."""
+"""Skin blobs: filtering, stereo matching, triangulation, labelling (torchmocap.blobs.detection)."""
 
 import cv2
 import numpy as np
 import pytest
 import torch
 
-from torchmocap.camera import StereoRig
-from torchmocap.imaging import (BlobConfig, BlobDetector, BlobObservation, Blobs, ImageLine,
-                                assign_nearest, detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs)
-from torchmocap.imaging.local_blobs import row_edge_disparity
+from torchmocap.geometry.camera import StereoRig
+from torchmocap.blobs import BlobConfig, BlobDetector, BlobObservation, Blobs, assign_nearest, detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs
+from torchmocap.imaging import ImageLine
+from torchmocap.blobs.local_search import row_edge_disparity
 
 SKIN = (220, 170, 140)
 BACKGROUND = (90, 110, 100)

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from torchmocap.camera import StereoRig, save_calib
-from torchmocap.io import Frame, SequenceError, open_sequence
+from torchmocap.geometry.camera import StereoRig, save_calib
+from torchmocap.sources import Frame, SequenceError, open_sequence
 
 W, H, T = 64, 48, 5
 

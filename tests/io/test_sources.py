@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from torchmocap.camera import StereoRig, save_calib
-from torchmocap.io import Frame, SequenceError
-from torchmocap.io.sources import DebugMaps, LiveStereoSource, ReadAhead, SideBySideSource
+from torchmocap.geometry.camera import StereoRig, save_calib
+from torchmocap.sources import Frame, SequenceError
+from torchmocap.sources.streams import DebugMaps, LiveStereoSource, ReadAhead, SideBySideSource
 
 W, H = 64, 48
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.camera import PinholeCamera, StereoRig
+from torchmocap.geometry.camera import PinholeCamera, StereoRig
 from torchmocap.synth.render import (KEYPOINT_NAMES, PART, SKIN_PARTS, Backdrop, CameraModel, Ellipsoid,
                                      RoundCone, StereoRenderer, body_primitives, camera_rays, rig_cameras)
 
@@ -19,7 +19,7 @@ def _one_camera(dist=DIST):
 
 
 def test_rays_reproject_through_the_tracker_camera_model():
-    """A pixel's ray projected by torchmocap.camera lands back on that pixel (distortion incl.)."""
+    """A pixel's ray projected by torchmocap.geometry.camera lands back on that pixel (distortion incl.)."""
     rays = camera_rays(_one_camera())
     cam = PinholeCamera.create(K, DIST, W, H)
     uv = cam.project(torch.from_numpy(rays * 2500.0))
@@ -142,7 +142,7 @@ def test_body_is_shirt_and_skin_where_it_should_be():
 
 
 def test_stereo_disparity_and_distortion_consistent_with_calibration():
-    """The rendered hand sits where torchmocap.camera projects it in BOTH cameras of a
+    """The rendered hand sits where torchmocap.geometry.camera projects it in BOTH cameras of a
     non-parallel, distorted rig."""
     R = cv2_rodrigues([0.0, 0.02, 0.005])
     rig = StereoRig.create(K, DIST[:5], K, DIST[:5] * 0.8, R, [-110.0, 1.0, 2.0], W, H)
@@ -211,7 +211,7 @@ def _is_shirt(rgb):
 
 def test_scene_reloads_through_open_sequence(clean_seq):
     import cv2
-    from torchmocap.io import open_sequence
+    from torchmocap.sources import open_sequence
 
     seq = open_sequence(clean_seq)
     assert seq.num_frames == SEQ_N and seq.fps == FPS and seq.image_size == (SEQ_W, SEQ_H)
@@ -236,7 +236,7 @@ def test_scene_reloads_through_open_sequence(clean_seq):
 def test_truth_projects_onto_skin_and_shirt(clean_seq):
     """Hands project onto skin pixels, the head's projected disc holds skin (the face) and the
     elbows onto the shirt, in both images of every frame."""
-    from torchmocap.io import open_sequence
+    from torchmocap.sources import open_sequence
 
     seq = open_sequence(clean_seq)
     J = torch.from_numpy(seq.truth_joints_mm)
@@ -277,7 +277,7 @@ def test_same_seed_identical_files_different_seed_different(hard_seqs):
 
 def test_moving_rig_truth_is_in_the_moving_camera_frame(hard_seqs, wave):
     from torchmocap.body import BodyModel
-    from torchmocap.io import open_sequence
+    from torchmocap.sources import open_sequence
 
     seq = open_sequence(hard_seqs[0])
     assert seq.meta["rig_moving"] and seq.meta["scene"]["motion_blur_samples"] == 3
@@ -322,7 +322,7 @@ def test_config_round_trips_through_meta(clean_seq):
 def test_make_dataset_cli(tmp_path):
     import importlib.util
 
-    from torchmocap.io import open_sequence
+    from torchmocap.sources import open_sequence
 
     path = Path(__file__).resolve().parents[2] / "scripts" / "make_dataset.py"
     spec = importlib.util.spec_from_file_location("make_dataset", path)

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from torchmocap.export import load_run, main
+from torchmocap.outputs.export import load_run, main
 from torchmocap.viz.plots import animate_skeleton, bones_for, plot_dofs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .edges import CORNERS_PER_PART, SilhouetteEdges, _distort_xy
-from .kinematics import rotate_particles_last
+from torchmocap.body.edges import CORNERS_PER_PART, SilhouetteEdges, _distort_xy
+from torchmocap.body.kinematics import rotate_particles_last
 
 __all__ = ["EdgeGrid", "GridPoints", "group_parts"]
 

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import torch
 
-from ..camera import StereoRig
-from .skeleton import Primitive
-from .subject import SubjectMeasurements
+from torchmocap.geometry.camera import StereoRig
+from torchmocap.body.skeleton import Primitive
+from torchmocap.body.subject import SubjectMeasurements
 
 __all__ = ["CORNERS_PER_PART", "EdgeSamples", "SilhouetteEdges"]
 

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 import pytorch_kinematics as pk
 import torch
 
-from ..camera import StereoRig
-from .edges import EdgeSamples, SilhouetteEdges
-from .kinematics import FusedFK, reference_fk, rotate_particles_last
-from .skeleton import SKELETONS, SkeletonSpec
-from .subject import SubjectMeasurements
-from .urdf import build_urdf
+from torchmocap.geometry.camera import StereoRig
+from torchmocap.body.edges import EdgeSamples, SilhouetteEdges
+from torchmocap.body.kinematics import FusedFK, reference_fk, rotate_particles_last
+from torchmocap.body.skeleton import SKELETONS, SkeletonSpec
+from torchmocap.body.subject import SubjectMeasurements
+from torchmocap.body.urdf import build_urdf
 
 __all__ = ["BodyPose", "BodyModel", "JOINT_NAMES"]
 

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-from .subject import SubjectMeasurements
+from torchmocap.body.subject import SubjectMeasurements
 
 __all__ = ["Dof", "Segment", "Keypoint", "Primitive", "SkeletonSpec", "UPPER_BODY_17", "FULL_BODY_25",
            "SKELETONS", "R_CAMERA_BODY"]

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from xml.sax.saxutils import escape
 
-from .skeleton import R_CAMERA_BODY, SkeletonSpec
-from .subject import SubjectMeasurements
+from torchmocap.body.skeleton import R_CAMERA_BODY, SkeletonSpec
+from torchmocap.body.subject import SubjectMeasurements
 
 __all__ = ["ROOT_LINK", "build_urdf", "rpy_from_matrix"]
 

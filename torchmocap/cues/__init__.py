@@ -4,9 +4,9 @@ Pure torch; the cues know nothing of files or bodies. Every cue returns a log-li
 exponent of the paper's equation, up to a constant) of shape ``[N]``.
 """
 
-from .config import CueConfig, EDGE_TERMS, KNOWN_TERMS, LIKELIHOOD_ALIASES, parse_likelihood
-from .distance import log_p_distance, log_p_distance_missing
-from .edge import (
+from torchmocap.cues.config import CueConfig, EDGE_TERMS, KNOWN_TERMS, LIKELIHOOD_ALIASES, parse_likelihood
+from torchmocap.cues.distance import log_p_distance, log_p_distance_missing
+from torchmocap.cues.edge import (
     log_p_edge_sad,
     log_p_edge_search,
     log_p_edge_ssd,
@@ -15,9 +15,9 @@ from .edge import (
     sample_grid,
     sample_map,
 )
-from .edge_grid import EdgeSums, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
-from .fusion import CueInputs, Likelihood, evaluate_log_likelihood, fuse, log_p_eq4, log_p_eq10
-from .region import log_p_region, region_samples
+from torchmocap.cues.edge_grid import EdgeSums, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums
+from torchmocap.cues.fusion import CueInputs, Likelihood, evaluate_log_likelihood, fuse, log_p_eq4, log_p_eq10
+from torchmocap.cues.region import log_p_region, region_samples
 
 __all__ = [
     "CueConfig",

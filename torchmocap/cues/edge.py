@@ -33,7 +33,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .config import SAMPLE_MODES
+from torchmocap.cues.config import SAMPLE_MODES
 
 __all__ = [
     "pixels_to_grid",

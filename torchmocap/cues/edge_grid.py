@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from .config import SAMPLE_MODES
+from torchmocap.cues.config import SAMPLE_MODES
 
 __all__ = ["EdgeSums", "read_edge_sums", "log_p_edge_sad_grid", "log_p_edge_ssd_grid"]
 

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .config import CueConfig, parse_likelihood
-from .distance import log_p_distance_missing
-from .edge import log_p_edge_sad, log_p_edge_search, log_p_edge_ssd, sample_grid, sample_map
-from .region import log_p_region
+from torchmocap.cues.config import CueConfig, parse_likelihood
+from torchmocap.cues.distance import log_p_distance_missing
+from torchmocap.cues.edge import log_p_edge_sad, log_p_edge_search, log_p_edge_ssd, sample_grid, sample_map
+from torchmocap.cues.region import log_p_region
 
 __all__ = [
     "CueInputs",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from .edge import masked_mean, sample_map
+from torchmocap.cues.edge import masked_mean, sample_map
 
 __all__ = ["region_samples", "log_p_region"]
 

@@ -4,7 +4,7 @@ Condensation and the annealed particle filter; resamplers return indices. Pure t
 nothing of bodies: the likelihood is a callable ``q -> log-likelihoods``.
 """
 
-from .condensation import (
+from torchmocap.filters.condensation import (
     ESTIMATE_FNS,
     ParticleFilter,
     StepResult,
@@ -15,8 +15,8 @@ from .condensation import (
     propagate,
     step,
 )
-from .config import ESTIMATORS, RESAMPLING, FilterConfig
-from .resampling import (
+from torchmocap.filters.config import ESTIMATORS, RESAMPLING, FilterConfig
+from torchmocap.filters.resampling import (
     RESAMPLERS,
     effective_sample_size,
     gather_particles,
@@ -46,6 +46,6 @@ __all__ = [
     "systematic_resample",
 ]
 
-from .partitioned import partitioned_step  # noqa: E402
+from torchmocap.filters.partitioned import partitioned_step  # noqa: E402
 
 __all__ += ["partitioned_step"]

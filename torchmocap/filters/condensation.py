@@ -24,8 +24,8 @@ from typing import Callable, NamedTuple, Sequence
 
 import torch
 
-from .config import FilterConfig
-from .resampling import RESAMPLERS, _clean_log_weights, gather_particles, normalized_weights
+from torchmocap.filters.config import FilterConfig
+from torchmocap.filters.resampling import RESAMPLERS, _clean_log_weights, gather_particles, normalized_weights
 
 __all__ = [
     "StepResult",

@@ -14,8 +14,8 @@ from typing import Callable, Sequence
 
 import torch
 
-from .condensation import StepResult, _estimator
-from .resampling import RESAMPLERS, gather_particles
+from torchmocap.filters.condensation import StepResult, _estimator
+from torchmocap.filters.resampling import RESAMPLERS, gather_particles
 
 __all__ = ["partitioned_step"]
 

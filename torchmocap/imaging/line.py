@@ -33,8 +33,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .config import ImagingConfig
-from .hsi import in_interval, rgb_to_hsi, to_float_rgb
+from torchmocap.imaging.config import ImagingConfig
+from torchmocap.imaging.hsi import in_interval, rgb_to_hsi, to_float_rgb
 
 __all__ = ["ImageMaps", "ImageLine", "as_image_batch", "boundary_edges", "spread_edges",
            "straight_edge_peak", "image_maps_kornia", "image_maps_opencv"]

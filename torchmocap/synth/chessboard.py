@@ -11,7 +11,7 @@ computed once per camera and reused for every pose.
 Board frame: origin at the first inner corner, x along the columns, y along the rows, z the
 board's normal (pointing away from the camera when the board faces it); inner corner (i, j) is
 at ``(i * square_mm, j * square_mm, 0)``, the same points (and order) as
-:func:`torchmocap.calibration.board_points`.
+:func:`torchmocap.geometry.calibration.board_points`.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ class BoardRenderer:
     """Renders a :class:`Board` in both cameras of a rig (grey, uint8 ``[H, W]``).
 
     Args:
-        rig: :class:`torchmocap.camera.StereoRig` (distortion included).
+        rig: :class:`torchmocap.geometry.camera.StereoRig` (distortion included).
         board: the board.
         supersample: rays per pixel along each axis (antialiasing).
         background: grey level (0..255) of the scene behind the board, with a gentle gradient.
@@ -230,7 +230,7 @@ def write_board_pairs(out_dir, rig, n: int = 12, board: Board | None = None, see
     to ``out_dir/true_calib.yaml``. Returns ``out_dir``."""
     import cv2
 
-    from ..camera import save_calib
+    from torchmocap.geometry.camera import save_calib
 
     out = Path(out_dir)
     for side in ("left", "right"):

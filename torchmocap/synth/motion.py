@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .bvh import BvhError, BvhMotion, load_bvh, parse_bvh
-from .procedural import list_procedural, procedural_motion
-from .retarget import (ALL_KEYPOINTS, FAMILIES, LEG_KEYPOINTS, UPPER_KEYPOINTS, FitResult, RetargetError,
+from torchmocap.synth.bvh import BvhError, BvhMotion, load_bvh, parse_bvh
+from torchmocap.synth.procedural import list_procedural, procedural_motion
+from torchmocap.synth.retarget import (ALL_KEYPOINTS, FAMILIES, LEG_KEYPOINTS, UPPER_KEYPOINTS, FitResult, RetargetError,
                        SkeletonFamily, StageKeypoints, camera_from_stage_transform, detect_family,
                        fit_body_model, horizontal_travel_mm, initial_guess, load_bvh_keypoints, map_bvh,
                        remove_travel, resample_keypoints, stage_to_camera, subject_from_keypoints)
@@ -86,7 +86,7 @@ class Motion:
 
 def _finish(q, fps, subject, source, residual, kind, model=None, **extra) -> Motion:
     import torch
-    from ..body import BodyModel
+    from torchmocap.body import BodyModel
 
     model = model if model is not None else BodyModel(subject, kind=kind)
     with torch.no_grad():
@@ -111,7 +111,7 @@ def motion_from_keypoints(stage: StageKeypoints, fps: float = 30.0, seconds: flo
         the spot), or "auto": remove it when the pelvis travels more than ``max_travel_mm``
         (a 5 m walk toward the camera leaves the model's root depth range, 0.8-6 m).
     """
-    from ..body import BodyModel
+    from torchmocap.body import BodyModel
 
     kp, face = stage.keypoints_mm, stage.face_forward
     i0 = int(round(start_s * stage.fps))
@@ -164,7 +164,7 @@ def load_motion(spec: str, fps: float = 30.0, seconds: float | None = None, subj
         (:func:`motion_from_keypoints`).
     """
     if spec.startswith("procedural:"):
-        from ..body import SubjectMeasurements
+        from torchmocap.body import SubjectMeasurements
 
         if bvh_options:
             raise TypeError(f"options {sorted(bvh_options)} apply to BVH motions only")

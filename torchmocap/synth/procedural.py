@@ -174,7 +174,7 @@ def procedural_motion(name: str, seconds: float = 4.0, fps: float = 30.0, seed: 
     """``q [T, D]`` float32 torch tensor (rad; root translation mm, left camera frame),
     T = round(seconds * fps), DOF order of ``BodyModel(kind).dof_names``."""
     import torch
-    from ..body.skeleton import SKELETONS
+    from torchmocap.body.skeleton import SKELETONS
 
     if name not in PROCEDURAL_MOTIONS:
         raise ValueError(f"unknown procedural motion {name!r} (known: {', '.join(PROCEDURAL_MOTIONS)})")

@@ -63,7 +63,7 @@ class CameraModel:
 
     @staticmethod
     def from_pinhole(cam) -> "CameraModel":
-        """From a :class:`torchmocap.camera.PinholeCamera` (intrinsics only)."""
+        """From a :class:`torchmocap.geometry.camera.PinholeCamera` (intrinsics only)."""
         K = cam.K.detach().cpu().double().numpy().copy()
         dist = np.zeros(8)
         d = cam.dist.detach().cpu().double().numpy().ravel()
@@ -79,7 +79,7 @@ def _pose(R, t) -> np.ndarray:
 
 
 def rig_cameras(rig) -> tuple[list[CameraModel], np.ndarray]:
-    """A :class:`torchmocap.camera.StereoRig` -> (camera models, ``T_cam_world [2,4,4]``)."""
+    """A :class:`torchmocap.geometry.camera.StereoRig` -> (camera models, ``T_cam_world [2,4,4]``)."""
     cams, poses = [], []
     for cam in rig.cameras:
         cams.append(CameraModel.from_pinhole(cam))

@@ -43,7 +43,7 @@ import math
 import numpy as np
 import torch
 
-from .bvh import BvhMotion, load_bvh
+from torchmocap.synth.bvh import BvhMotion, load_bvh
 
 __all__ = [
     "UPPER_KEYPOINTS", "LEG_KEYPOINTS", "ALL_KEYPOINTS", "KeypointRule", "SkeletonFamily",
@@ -492,7 +492,7 @@ def subject_from_keypoints(kp_mm, names=None, stature_mm: float | None = None):
 
     names: key point names of the K columns (default: UPPER_KEYPOINTS then LEG_KEYPOINTS).
     """
-    from ..body.subject import SubjectMeasurements
+    from torchmocap.body.subject import SubjectMeasurements
 
     kp = np.asarray(kp_mm.detach().cpu().numpy() if hasattr(kp_mm, "detach") else kp_mm, dtype=np.float64)
     if kp.ndim == 2:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import (KEYPOINT_NAMES, Appearance, Backdrop, BodyShape, Ellipsoid, Lighting, PART, RoundCone,
+from torchmocap.synth.render import (KEYPOINT_NAMES, Appearance, Backdrop, BodyShape, Ellipsoid, Lighting, PART, RoundCone,
                      StereoRenderer, body_primitives, rig_cameras)
 
 __all__ = ["SCENE_LEVELS", "SceneConfig", "Scene", "make_scene", "build_scene", "make_rig",
@@ -155,8 +155,8 @@ def _rodrigues(rvec) -> np.ndarray:
 
 
 def make_rig(cfg: SceneConfig):
-    """The scene's calibrated :class:`torchmocap.camera.StereoRig` (slightly toed, mild distortion)."""
-    from ..camera import StereoRig
+    """The scene's calibrated :class:`torchmocap.geometry.camera.StereoRig` (slightly toed, mild distortion)."""
+    from torchmocap.geometry.camera import StereoRig
 
     s = cfg.width / 320.0
     f = cfg.focal_px_at_320 * s
@@ -546,8 +546,8 @@ class Scene:
         if self.cfg.rig_motion_mm <= 0 and self.cfg.rig_motion_deg <= 0:
             return q
         import torch
-        from ..body import BodyModel
-        from ..body.skeleton import R_CAMERA_BODY
+        from torchmocap.body import BodyModel
+        from torchmocap.body.skeleton import R_CAMERA_BODY
 
         names = list(self.motion.dof_names)
         ix = [names.index(n) for n in ("root_tx", "root_ty", "root_tz", "root_yaw", "root_pitch", "root_roll")]
@@ -583,7 +583,7 @@ class _SeedSeq:
 
 
 def _load_motion(spec, cfg: SceneConfig):
-    from .motion import load_motion
+    from torchmocap.synth.motion import load_motion
 
     if str(spec).startswith("procedural:"):
         return load_motion(str(spec), fps=cfg.fps, seconds=cfg.seconds, seed=cfg.motion_seed)
@@ -739,8 +739,8 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
     import cv2
     import yaml
 
-    from ..body import save_subject
-    from ..camera import save_calib
+    from torchmocap.body import save_subject
+    from torchmocap.geometry.camera import save_calib
 
     if config is not None:
         cfg = config

@@ -249,7 +249,7 @@ def _truth_on_frames(seq, frames: np.ndarray, dof_names) -> np.ndarray | None:
 
     path = Path(seq) / "truth" / "poses.csv"
     if not path.is_file():
-        from ..export import ExportError
+        from torchmocap.outputs.export import ExportError
 
         raise ExportError(f"{path}: no truth poses (SEQ/truth/poses.csv)")
     with open(path, newline="") as fh:
@@ -266,7 +266,7 @@ def _truth_on_frames(seq, frames: np.ndarray, dof_names) -> np.ndarray | None:
 
 
 def write_plots(run, folder, truth_seq=None, fps: float | None = None, step: int | None = None) -> list[Path]:
-    """DOF plot, stick-figure animation and still of a :class:`torchmocap.export.Run` into
+    """DOF plot, stick-figure animation and still of a :class:`torchmocap.outputs.export.Run` into
     ``folder``: ``dofs.png``, ``skeleton.mp4`` (or ``.gif``), ``skeleton.png``."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

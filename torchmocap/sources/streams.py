@@ -1,15 +1,15 @@
 """Frame sources beyond sequence folders: a side-by-side stereo video, two live cameras, a
 read-ahead thread, and a wrapper that saves the image line's maps.
 
-Every source yields the same :class:`torchmocap.io.sequence.Frame` objects as
-:func:`torchmocap.io.open_sequence` (uint8 RGB ``[H, W, 3]`` images, ``missing`` for frames that
-could not be read) and offers the part of the :class:`~torchmocap.io.sequence.Sequence`
+Every source yields the same :class:`torchmocap.sources.sequence.Frame` objects as
+:func:`torchmocap.sources.open_sequence` (uint8 RGB ``[H, W, 3]`` images, ``missing`` for frames that
+could not be read) and offers the part of the :class:`~torchmocap.sources.sequence.Sequence`
 interface that the tracker CLI uses: ``rig``, ``subject``, ``fps``, ``num_frames``,
 ``frames(start, stop, step)``, ``truth_joints_mm`` / ``truth_poses`` (None: no ground truth),
 ``close()`` and ``with`` blocks. A source is also path-like (``os.fspath`` gives its name: the
 video file, ``live-0-1``), so code that names a sequence by its path can name a source too.
 
-Errors are :class:`~torchmocap.io.sequence.SequenceError` (a ``ValueError``) naming the file or
+Errors are :class:`~torchmocap.sources.sequence.SequenceError` (a ``ValueError``) naming the file or
 camera and what is wrong.
 """
 
@@ -27,7 +27,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from .sequence import Frame, SequenceError
+from torchmocap.sources.sequence import Frame, SequenceError
 
 __all__ = ["FrameSource", "SideBySideSource", "LiveStereoSource", "ReadAhead", "DebugMaps",
            "load_rig_and_subject", "save_maps"]
@@ -42,8 +42,8 @@ def load_rig_and_subject(calib_path):
     The subject comes from ``subject.yaml`` beside the calibration file when there is one, else
     the defaults. Raises :class:`SequenceError` naming the file that is wrong.
     """
-    from ..body import SubjectError, SubjectMeasurements, load_subject
-    from ..camera import CalibrationError, load_calib
+    from torchmocap.body import SubjectError, SubjectMeasurements, load_subject
+    from torchmocap.geometry.camera import CalibrationError, load_calib
 
     calib_path = Path(calib_path)
     try:
@@ -124,7 +124,7 @@ class SideBySideSource(FrameSource):
 
     Args:
         video: path of the video file (any format OpenCV reads), ``2W x H`` pixels.
-        calib: ``calib.yaml`` path or a :class:`~torchmocap.camera.StereoRig` (``W x H`` per view).
+        calib: ``calib.yaml`` path or a :class:`~torchmocap.geometry.camera.StereoRig` (``W x H`` per view).
         fps: frame rate; None takes the video's (30 when it declares none).
         subject: body measurements; None reads ``subject.yaml`` beside ``calib`` (or defaults).
 
@@ -136,7 +136,7 @@ class SideBySideSource(FrameSource):
     def __init__(self, video, calib, fps: float | None = None, subject=None):
         import cv2
 
-        from ..body import SubjectMeasurements
+        from torchmocap.body import SubjectMeasurements
 
         self.path = Path(video)
         self.name = str(self.path)
@@ -238,7 +238,7 @@ class LiveStereoSource(FrameSource):
                  log: Callable[[str], None] | None = print):
         import cv2
 
-        from ..body import SubjectMeasurements
+        from torchmocap.body import SubjectMeasurements
 
         factory = cv2.VideoCapture if capture_factory is None else capture_factory
         if isinstance(calib, (str, os.PathLike)):
@@ -572,7 +572,7 @@ class DebugMaps(_Delegate):
     """
 
     def __init__(self, source, folder, every: int = 10, imaging=None):
-        from ..imaging import ImageLine, ImagingConfig
+        from torchmocap.imaging import ImageLine, ImagingConfig
 
         super().__init__(source)
         if int(every) < 1:
@@ -611,7 +611,7 @@ def open_cli_source(args, cfg, out_dir):
     Raises:
         SequenceError: conflicting options, a missing --calib, or a source that cannot be opened.
     """
-    from .sequence import open_sequence
+    from torchmocap.sources.sequence import open_sequence
 
     sbs, live = getattr(args, "side_by_side", None), getattr(args, "live", None)
     debug = getattr(args, "debug_maps", None)

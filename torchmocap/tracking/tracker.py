@@ -22,16 +22,17 @@ from typing import Iterable, Iterator
 import numpy as np
 import torch
 
-from .body import BodyModel, EdgeGrid, SubjectMeasurements
-from .camera import StereoRig
-from .config import ConfigError, TrackConfig
-from .cues import Likelihood
-from .filters import ParticleFilter, StepResult, partitioned_step
-from .filters.config import FilterConfig
-from .hand_proposal import ARM_DOFS, SIDES, HandProposal
-from .tracker_blobs import TrackerBlobs
-from .tracker_likelihood import FAST_PATH_TERMS, TrackerLikelihood
-from .imaging import BlobDetector, BlobObservation, ImageLine, ShirtAnchor, SkinBackground, find_shirt
+from torchmocap.body import BodyModel, EdgeGrid, SubjectMeasurements
+from torchmocap.geometry.camera import StereoRig
+from torchmocap.tracking.config import ConfigError, TrackConfig
+from torchmocap.cues import Likelihood
+from torchmocap.filters import ParticleFilter, StepResult, partitioned_step
+from torchmocap.filters.config import FilterConfig
+from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
+from torchmocap.tracking.blob_search import TrackerBlobs
+from torchmocap.tracking.likelihood import FAST_PATH_TERMS, TrackerLikelihood
+from torchmocap.blobs import BlobDetector, BlobObservation, ShirtAnchor, SkinBackground, find_shirt
+from torchmocap.imaging import ImageLine
 
 __all__ = ["FrameResult", "Tracker", "resolve_device"]
 
@@ -215,8 +216,8 @@ class Tracker(TrackerLikelihood, TrackerBlobs):
         skin is learned, with the shirt found by its configured colour."""
         import dataclasses
 
-        from .colors import ColorError, learn_colors, learn_skin_for_shirt
-        from .imaging.hsi import hue_in_interval
+        from torchmocap.imaging.colors import ColorError, learn_colors, learn_skin_for_shirt
+        from torchmocap.imaging.hsi import hue_in_interval
 
         self.colors_learned = True
         imaging = self.config.imaging

@@ -147,7 +147,7 @@ class Sequence:
 
     Attributes:
         path: the folder.
-        rig: :class:`torchmocap.camera.StereoRig` from ``calib.yaml`` (float64).
+        rig: :class:`torchmocap.geometry.camera.StereoRig` from ``calib.yaml`` (float64).
         subject: :class:`torchmocap.body.SubjectMeasurements` (``subject.yaml`` or defaults).
         fps: frames per second (``meta.yaml``, else the video's, else 30).
         meta: the ``meta.yaml`` mapping ({} when absent).
@@ -208,7 +208,7 @@ class Sequence:
 
     @property
     def truth_joint_names(self) -> tuple[str, ...]:
-        from ..body import JOINT_NAMES
+        from torchmocap.body import JOINT_NAMES
 
         return tuple(JOINT_NAMES)
 
@@ -320,8 +320,8 @@ def open_sequence(path) -> Sequence:
             frame counts differ, an image whose size is not the calibrated one, a bad
             ``subject.yaml`` or ``meta.yaml``.
     """
-    from ..body import SubjectError, SubjectMeasurements, load_subject
-    from ..camera import CalibrationError, load_calib
+    from torchmocap.body import SubjectError, SubjectMeasurements, load_subject
+    from torchmocap.geometry.camera import CalibrationError, load_calib
 
     path = Path(path)
     if not path.is_dir():

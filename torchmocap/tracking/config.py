@@ -1,10 +1,26 @@
-"""Settings of the tracker: initialisation, loss detection, recovery, device."""
+"""The tracker's configuration: ``TrackerConfig`` and ``TrackConfig``, which nests every stage's.
+
+Presets live in ``configs/*.yaml``. YAML is read with ``yaml.safe_load`` only; unknown keys and
+wrong types are rejected with a message naming the file and the dotted key.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
 
-__all__ = ["TrackerConfig"]
+import yaml
+
+from torchmocap.blobs.config import BlobConfig
+from torchmocap.body.config import BodyConfig
+from torchmocap.cues.config import CueConfig
+from torchmocap.filters.config import FilterConfig
+from torchmocap.imaging.config import ImagingConfig
+from torchmocap.schema import ConfigError, choice, dataclass_from_dict, dataclass_to_dict, positive
+
+__all__ = ["ConfigError", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
+           "config_to_dict", "replace_path"]
 
 
 @dataclass(frozen=True)
@@ -64,10 +80,10 @@ class TrackerConfig:
     The silhouette barely changes when the torso leans toward the camera, so without a prior the
     lean drifts and takes the pelvis depth with it."""
     learn_colors: bool = True
-    """Learn the skin colour interval from the first frame (``torchmocap.colors``, with the shirt
+    """Learn the skin colour interval from the first frame (``torchmocap.imaging.colors``, with the shirt
     found by its configured colour) instead of using ``imaging.skin_hsi``: a generic skin
     interval also takes wood, beige walls and posters. Set False when ``imaging`` holds
-    intervals learned for the subject and camera (``python -m torchmocap.colors``)."""
+    intervals learned for the subject and camera (``python -m torchmocap.imaging.colors``)."""
     skin_background: bool = True
     """Learn skin-coloured background (wood, beige, posters) over time and remove it from the
     skin mask before the blob search (``imaging.SkinBackground``); the paper has no such step."""
@@ -102,13 +118,11 @@ class TrackerConfig:
     particle chunk shape. Needs a C++ compiler; without one the tracker warns and runs eagerly."""
 
     def __post_init__(self):
-        from .config import _choice, _positive
-
-        _choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
+        choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
                     "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad", "adaptive_noise_max",
                     "shoulder_pair_sigma_rad"):
-            _positive(f"tracker.{key}", getattr(self, key))
+            positive(f"tracker.{key}", getattr(self, key))
         for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_points"):
             value = getattr(self, key)
             minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
@@ -118,3 +132,51 @@ class TrackerConfig:
             raise ValueError(f"'tracker.hand_proposal_fraction' must be in [0, 1], got {self.hand_proposal_fraction!r}")
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """The whole tracker's configuration: one frozen dataclass per pipeline stage."""
+
+    body: BodyConfig = field(default_factory=BodyConfig)
+    imaging: ImagingConfig = field(default_factory=ImagingConfig)
+    blobs: BlobConfig = field(default_factory=BlobConfig)
+    cues: CueConfig = field(default_factory=CueConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+
+
+def config_from_dict(data: dict, where: str = "<dict>") -> TrackConfig:
+    """Nested dict -> ``TrackConfig``; missing keys take their defaults."""
+    return dataclass_from_dict(TrackConfig, data, where)
+
+
+def config_to_dict(cfg) -> dict:
+    """``TrackConfig`` -> plain nested dict for YAML."""
+    return dataclass_to_dict(cfg)
+
+
+def load_config(path=None) -> "TrackConfig":
+    """Read a YAML preset; ``None`` gives the defaults (= ``configs/paper.yaml``)."""
+    if path is None:
+        return TrackConfig()
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
+    return config_from_dict(data, str(path))
+
+
+def save_config(cfg, path) -> None:
+    Path(path).write_text(yaml.safe_dump(config_to_dict(cfg), sort_keys=False))
+
+
+def replace_path(cfg, dotted: str, value):
+    """A copy of ``cfg`` with the field at ``dotted`` (e.g. ``filter.particles``) replaced."""
+    head, _, rest = dotted.partition(".")
+    if not rest:
+        return dataclasses.replace(cfg, **{head: value})
+    return dataclasses.replace(cfg, **{head: replace_path(getattr(cfg, head), rest, value)})

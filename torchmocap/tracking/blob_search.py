@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from .imaging import BlobObservation, ShirtAnchor, assign_nearest, attached_to_shirt, local_blobs, matched_blobs
+from torchmocap.blobs import BlobObservation, ShirtAnchor, assign_nearest, attached_to_shirt, local_blobs, matched_blobs
 
 __all__ = ["TrackerBlobs", "merge_blobs"]
 

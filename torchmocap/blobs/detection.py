@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 import torch
 
-from .config import BlobConfig
+from torchmocap.blobs import BlobConfig
 
 __all__ = ["BLOB_NAMES", "HEAD", "LEFT_HAND", "RIGHT_HAND", "BlobObservation", "Blobs",
            "MatchedBlobs", "find_blobs", "match_blobs", "matched_blobs", "label_blobs", "assign_nearest",
@@ -160,7 +160,7 @@ def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig(
 
     Args:
         left, right: blobs of the left and right image.
-        rig: :class:`torchmocap.camera.StereoRig`.
+        rig: :class:`torchmocap.geometry.camera.StereoRig`.
         config: the gates above.
     Returns:
         ``(index_left [K] long, index_right [K] long, X_mm [K, 3] float64)``, sorted by
@@ -367,7 +367,7 @@ def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
     Args:
         skin: ``[2, 1, H, W]`` (or ``[2, H, W]``) skin masks of the left and right image, e.g.
             ``ImageMaps.skin``.
-        rig: :class:`torchmocap.camera.StereoRig`.
+        rig: :class:`torchmocap.geometry.camera.StereoRig`.
         config: :class:`BlobConfig`.
         previous: optional observation of the previous frame; its present rows serve as
             predictions when ``predicted_mm`` is not given.
@@ -392,7 +392,7 @@ class BlobDetector:
     A thin stateful wrapper of :func:`detect_blobs` that keeps a float64 CPU copy of the rig.
     Args:
         config: :class:`BlobConfig`.
-        rig: :class:`torchmocap.camera.StereoRig`.
+        rig: :class:`torchmocap.geometry.camera.StereoRig`.
     """
 
     def __init__(self, config: BlobConfig | None, rig):

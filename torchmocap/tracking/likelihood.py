@@ -11,9 +11,9 @@ import math
 
 import torch
 
-from .cues import (CueInputs, log_p_distance_missing, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums,
+from torchmocap.cues import (CueInputs, log_p_distance_missing, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums,
                    region_samples, sample_map)
-from .imaging import BlobObservation
+from torchmocap.blobs import BlobObservation
 
 __all__ = ["FAST_PATH_TERMS", "TrackerLikelihood", "split_particles"]
 
@@ -158,7 +158,7 @@ class TrackerLikelihood:
         likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs)."""
         import dataclasses
 
-        from .cues import evaluate_log_likelihood
+        from torchmocap.cues import evaluate_log_likelihood
 
         cfg = self.config.cues
         positions = blobs.positions_mm.to(self.device)

@@ -1,6 +1,6 @@
 """Batched tracking: S sequences (or S seeds of one sequence) in one particle filter, ``q[S, N, D]``.
 
-``BatchTracker(trackers)`` drives S :class:`~torchmocap.tracker.Tracker` objects in lock step.
+``BatchTracker(trackers)`` drives S :class:`~torchmocap.tracking.tracker.Tracker` objects in lock step.
 Each keeps its own host-side state (last blobs, last estimate, initialisation and loss
 bookkeeping, its generator for the initial particles); the particle work of a frame is one
 batched call over all S * N particles:
@@ -39,11 +39,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .config import ConfigError
-from .filters import StepResult
-from .imaging import BlobObservation, find_shirt
-from .imaging.line import ImageMaps
-from .tracker import FrameResult, Tracker
+from torchmocap.schema import ConfigError
+from torchmocap.filters import StepResult
+from torchmocap.blobs import BlobObservation, find_shirt
+from torchmocap.imaging.line import ImageMaps
+from torchmocap.tracking.tracker import FrameResult, Tracker
 
 __all__ = ["BatchTracker", "batch_key"]
 
