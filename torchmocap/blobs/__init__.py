@@ -1,17 +1,18 @@
 """Skin blobs: maps -> 3-D head and hands (paper §4), and where the shirt is.
 
-``BlobDetector(config, rig)(maps.skin) -> BlobObservation`` finds, matches, triangulates and
-labels the head and hand blobs; ``local_blobs`` searches each near a prediction;
-``SkinBackground`` learns skin-coloured background; ``find_shirt`` / ``attached_to_shirt``
-relate blobs to the shirt region.
+``BlobDetector(config, rig)(maps.skin) -> BlobObservation`` finds, matches and triangulates
+(``detection``) and labels (``labelling``) the head and hand blobs; ``local_blobs`` searches
+each near a prediction; ``SkinBackground`` learns skin-coloured background; ``find_shirt`` /
+``attached_to_shirt`` relate blobs to the shirt region.
 """
 
 from torchmocap.blobs.background import SkinBackground
 from torchmocap.blobs.config import BlobConfig
-from torchmocap.blobs.detection import (BLOB_NAMES, BlobDetector, BlobObservation, Blobs, MatchedBlobs,
-                                        assign_nearest, detect_blobs, find_blobs, label_blobs, match_blobs,
+from torchmocap.blobs.detection import (BlobDetector, Blobs, MatchedBlobs, detect_blobs, find_blobs, match_blobs,
                                         matched_blobs)
+from torchmocap.blobs.labelling import assign_nearest, label_blobs
 from torchmocap.blobs.local_search import local_blobs
+from torchmocap.blobs.observation import BLOB_NAMES, BlobObservation
 from torchmocap.blobs.shirt import ShirtAnchor, attached_to_shirt, find_shirt
 
 __all__ = ["BLOB_NAMES", "BlobConfig", "BlobDetector", "BlobObservation", "Blobs", "MatchedBlobs", "ShirtAnchor",

@@ -56,8 +56,8 @@ class BlobConfig:
     this 3D distance (mm) of that label's predicted position.
     """
     row_edge_disparity: bool = True
-    """Blobs searched near their predictions (``imaging.local_blobs``) are triangulated with the
-    disparity of their row ends (``imaging.row_edge_disparity``: robust to a hand or a line that
+    """Blobs searched near their predictions (``blobs.local_blobs``) are triangulated with the
+    disparity of their row ends (``blobs.local_search.row_edge_disparity``: robust to a hand or a line that
     touches the blob in one image only) from the centroid of the smaller of the two; False: the
     two centroids, as the paper.
     """

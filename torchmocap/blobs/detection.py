@@ -3,18 +3,8 @@
 Per frame: connected components of each camera's skin mask -> filter by area and bounding-box
 aspect ratio -> match across the stereo pair by epipolar distance, size ratio, aspect ratio and
 plausible depth -> triangulate the matched centroids -> label the matches head / left_hand /
-right_hand. Blobs that cannot be found, matched or labelled are *missing* (the distance cue
-then ignores them, paper Eq. 7-9).
-
-Labelling. With predicted 3D positions (the tracker's estimate) or, failing those, a previous
-:class:`BlobObservation`, each label takes the matched blob nearest to its prediction, jointly
-over all labels (brute force over the few injective assignments), within
-``BlobConfig.max_prediction_distance_mm``. Without any prediction: the head is the highest
-matched blob (smallest v in the left image) among the large ones (area at least
-``head_min_area_fraction`` of the largest), the hands are the two largest other blobs within
-``max_hand_head_distance_mm`` of the head, and the sides follow from the image: the subject is
-assumed to face the cameras, so the subject's LEFT hand is the one at the LARGER u (image right);
-a single hand is left if it lies right of the head in the image.
+right_hand (:mod:`torchmocap.blobs.labelling`). Blobs that cannot be found, matched or labelled
+are *missing* (the distance cue then ignores them, paper Eq. 7-9).
 
 Only the connected components run in OpenCV (uint8, CPU); matching and labelling are small
 vectorised tensor ops over all blob pairs / assignments, with no loop over pixels.
@@ -30,51 +20,11 @@ import cv2
 import numpy as np
 import torch
 
-from torchmocap.blobs import BlobConfig
+from torchmocap.blobs.config import BlobConfig
+from torchmocap.blobs.labelling import label_blobs
+from torchmocap.blobs.observation import BlobObservation
 
-__all__ = ["BLOB_NAMES", "HEAD", "LEFT_HAND", "RIGHT_HAND", "BlobObservation", "Blobs",
-           "MatchedBlobs", "find_blobs", "match_blobs", "matched_blobs", "label_blobs", "assign_nearest",
-           "detect_blobs", "BlobDetector"]
-
-BLOB_NAMES = ("head", "left_hand", "right_hand")
-"""Row order of every per-blob tensor in :class:`BlobObservation`."""
-HEAD, LEFT_HAND, RIGHT_HAND = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class BlobObservation:
-    """Triangulated head and hand blobs of one stereo frame (rows: :data:`BLOB_NAMES`).
-
-    Attributes:
-        positions_mm: ``[3, 3]`` float32 3D centroids in the left camera frame (mm); zeros
-            where missing (the paper's ``c_i = 0``).
-        present: ``[3]`` bool, which rows were observed.
-        centroids_px: ``[3, 2, 2]`` float32 (row, camera, uv) pixel centroids in the left and
-            right image; zeros where missing.
-        areas_px: ``[3, 2]`` float32 (row, camera) blob areas in pixels; zeros where missing.
-    """
-
-    positions_mm: torch.Tensor
-    present: torch.Tensor
-    centroids_px: torch.Tensor
-    areas_px: torch.Tensor
-
-    @staticmethod
-    def missing() -> "BlobObservation":
-        """An observation with all three blobs missing."""
-        return BlobObservation(torch.zeros(3, 3), torch.zeros(3, dtype=torch.bool),
-                               torch.zeros(3, 2, 2), torch.zeros(3, 2))
-
-    def only(self, keep: torch.Tensor) -> "BlobObservation":
-        """The observation with only the rows where ``keep [3]`` (bool) is set; the others are
-        marked missing and zeroed."""
-        return BlobObservation(self.positions_mm * keep[:, None], self.present & keep,
-                               self.centroids_px * keep[:, None, None], self.areas_px * keep[:, None])
-
-    def to(self, device=None) -> "BlobObservation":
-        """The same observation on another device."""
-        return BlobObservation(self.positions_mm.to(device), self.present.to(device),
-                               self.centroids_px.to(device), self.areas_px.to(device))
+__all__ = ["Blobs", "MatchedBlobs", "find_blobs", "match_blobs", "matched_blobs", "detect_blobs", "BlobDetector"]
 
 
 @dataclass(frozen=True)
@@ -202,100 +152,6 @@ def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig(
     return il, ir, X[il, ir]
 
 
-@lru_cache(maxsize=None)
-def _assignments(k: int) -> torch.Tensor:
-    """``[A, 3]`` long: all injective maps of the 3 labels to ``range(k)`` or -1 (missing)."""
-    rows = [a for a in itertools.product(range(-1, k), repeat=3)
-            if len([x for x in a if x >= 0]) == len({x for x in a if x >= 0})]
-    return torch.tensor(rows, dtype=torch.long).reshape(-1, 3)
-
-
-def _assignment_costs(cost: torch.Tensor, missing: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Every injective labelling ``A [nA, 3]`` of K blobs (``_assignments``) and its per-label
-    costs ``[nA, 3]``: ``cost [3, K]`` of the blob a label takes, ``missing`` where it takes none."""
-    A = _assignments(cost.shape[1])
-    per = torch.where(A >= 0, cost[torch.arange(3), A.clamp(min=0)],
-                      torch.full(A.shape, missing, dtype=cost.dtype))
-    return A, per
-
-
-def _label_heuristic(X: torch.Tensor, uv: torch.Tensor, area: torch.Tensor,
-                     config: BlobConfig) -> torch.Tensor:
-    """Labels without predictions (module docstring). Returns ``[3]`` long, -1 = missing."""
-    out = torch.full((3,), -1, dtype=torch.long)
-    K = X.shape[0]
-    if K == 0:
-        return out
-    large = area >= config.head_min_area_fraction * area.max()
-    v = torch.where(large, uv[:, 1], torch.full_like(uv[:, 1], float("inf")))
-    head = int(torch.argmin(v))
-    out[HEAD] = head
-    others = torch.ones(K, dtype=torch.bool)
-    others[head] = False
-    others &= torch.linalg.norm(X - X[head], dim=-1) <= config.max_hand_head_distance_mm
-    cand = torch.nonzero(others).flatten()
-    cand = cand[torch.argsort(area[cand], descending=True, stable=True)][:2]
-    if cand.numel() == 2:
-        by_u = cand[torch.argsort(uv[cand, 0], descending=True)]  # larger u first = left hand
-        out[LEFT_HAND], out[RIGHT_HAND] = by_u[0], by_u[1]
-    elif cand.numel() == 1:
-        side = LEFT_HAND if uv[cand[0], 0] > uv[head, 0] else RIGHT_HAND
-        out[side] = cand[0]
-    return out
-
-
-def label_blobs(X_mm: torch.Tensor, uv_left: torch.Tensor, areas_px: torch.Tensor,
-                config: BlobConfig = BlobConfig(), predicted_mm: torch.Tensor | None = None,
-                predicted_valid: torch.Tensor | None = None) -> torch.Tensor:
-    """Give the matched blobs the labels head / left_hand / right_hand.
-
-    Args:
-        X_mm: ``[K, 3]`` triangulated blobs (left camera frame, mm).
-        uv_left: ``[K, 2]`` their centroids in the left image (px).
-        areas_px: ``[K]`` their areas (px, e.g. mean of the two images).
-        config: labelling settings.
-        predicted_mm: optional ``[3, 3]`` predicted positions (rows :data:`BLOB_NAMES`, mm).
-        predicted_valid: optional ``[3]`` bool, which predictions to use (default: all).
-    Returns:
-        ``[3]`` long: index into the K blobs for head, left_hand, right_hand; -1 = missing.
-    """
-    K = X_mm.shape[0]
-    X_mm = X_mm.to(torch.float64)
-    if predicted_mm is None or K == 0:
-        return _label_heuristic(X_mm, uv_left, areas_px, config)
-    P = torch.as_tensor(predicted_mm, dtype=torch.float64).reshape(3, 3)
-    pv = torch.ones(3, dtype=torch.bool) if predicted_valid is None else \
-        torch.as_tensor(predicted_valid, dtype=torch.bool).reshape(3)
-    if not bool(pv.any()):
-        return _label_heuristic(X_mm, uv_left, areas_px, config)
-    gate = config.max_prediction_distance_mm
-    dist = torch.cdist(P, X_mm)  # [3, K]
-    # predicted labels: distance within the gate; unpredicted labels: any blob, at a cost just
-    # under that of leaving the label missing (so predicted labels claim their blobs first)
-    cost = torch.where(pv[:, None], torch.where(dist <= gate, dist, torch.full_like(dist, float("inf"))),
-                       torch.full_like(dist, 0.9 * gate))
-    A, per = _assignment_costs(cost, gate)  # [nA, 3] each
-    # an unpredicted hand must lie within arm's reach of the head (predicted or assigned)
-    head_pos = P[HEAD].expand(A.shape[0], 3) if bool(pv[HEAD]) else X_mm[A[:, HEAD].clamp(min=0)]
-    head_known = pv[HEAD] | (A[:, HEAD] >= 0)  # [nA]
-    for hand in (LEFT_HAND, RIGHT_HAND):
-        if not bool(pv[hand]):
-            far = torch.linalg.norm(X_mm[A[:, hand].clamp(min=0)] - head_pos, dim=-1) > \
-                config.max_hand_head_distance_mm
-            per[:, hand] = torch.where((A[:, hand] >= 0) & head_known & far,
-                                       torch.full_like(per[:, hand], float("inf")), per[:, hand])
-    best = A[torch.argmin(per.sum(-1))].clone()
-    if not bool(pv[LEFT_HAND]) and not bool(pv[RIGHT_HAND]):
-        hands = best[1:][best[1:] >= 0]  # image sides decide, as without predictions
-        if hands.numel() == 2:
-            by_u = hands[torch.argsort(uv_left[hands, 0], descending=True)]
-            best[LEFT_HAND], best[RIGHT_HAND] = by_u[0], by_u[1]
-        elif hands.numel() == 1 and best[HEAD] >= 0:
-            best[LEFT_HAND] = best[RIGHT_HAND] = -1
-            best[LEFT_HAND if uv_left[hands[0], 0] > uv_left[best[HEAD], 0] else RIGHT_HAND] = hands[0]
-    return best
-
-
 @dataclass(frozen=True)
 class MatchedBlobs:
     """Every blob matched across the stereo pair, unlabelled (K of them).
@@ -334,29 +190,6 @@ def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
     il, ir, X = match_blobs(left, right, rig, config)
     return MatchedBlobs(X, torch.stack((left.centroids_px[il], right.centroids_px[ir]), dim=1),
                         torch.stack((left.areas_px[il], right.areas_px[ir]), dim=1))
-
-
-_UNLABELLED = 1e6  # cost of a label left missing: larger than any sum of distances
-
-
-def assign_nearest(positions_mm: torch.Tensor, predicted_mm: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
-    """The injective labelling of K blobs that gives the most labels a blob, then has the least
-    total distance to the labels' predictions, using only ``allowed`` pairs.
-
-    Args:
-        positions_mm: ``[K, 3]`` blobs.
-        predicted_mm: ``[3, 3]`` predicted head, left hand, right hand.
-        allowed: ``[3, K]`` bool, which blob each label may take.
-    Returns:
-        ``[3]`` long, index into the K blobs; -1 = missing.
-    """
-    K = positions_mm.shape[0]
-    if K == 0:
-        return torch.full((3,), -1, dtype=torch.long)
-    dist = torch.cdist(predicted_mm.to(torch.float64), positions_mm.to(torch.float64))  # [3, K]
-    cost = torch.where(allowed, dist, torch.full_like(dist, float("inf")))
-    A, per = _assignment_costs(cost, _UNLABELLED)
-    return A[torch.argmin(per.sum(-1))].clone()
 
 
 def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import torch
 
-from torchmocap.blobs.detection import BlobObservation
+from torchmocap.blobs.observation import BlobObservation
 
 __all__ = ["local_blobs"]
 

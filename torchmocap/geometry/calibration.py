@@ -22,18 +22,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import cv2
 import numpy as np
+
+from torchmocap.geometry.calib_io import CalibrationError
+from torchmocap.geometry.camera import StereoRig
 
 __all__ = ["CalibrationResult", "board_points", "find_corners", "calibrate_stereo", "list_image_pairs",
            "calibrate_from_files", "corners_picture", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-
-
-def _calibration_error(msg: str):
-    from torchmocap.geometry.camera import CalibrationError
-
-    return CalibrationError(msg)
 
 
 @dataclass
@@ -50,7 +48,7 @@ class CalibrationResult:
         corners: ``(left [P, 2], right [P, 2])`` pixels of each used pair (right in the left's order).
     """
 
-    rig: object
+    rig: StereoRig
     rms_px: float
     rms_left_px: float
     rms_right_px: float
@@ -84,8 +82,6 @@ def board_points(pattern: tuple[int, int], square_mm: float) -> np.ndarray:
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
-    import cv2
-
     if image.ndim == 3:
         return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     return image
@@ -98,8 +94,6 @@ def find_corners(image: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | No
         image: ``[H, W]`` grey or ``[H, W, 3]`` BGR uint8.
         pattern: inner corners (columns, rows).
     """
-    import cv2
-
     grey = _grey(image)
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(grey, tuple(pattern), flags=flags)
@@ -138,15 +132,11 @@ def calibrate_stereo(left_images: Sequence[np.ndarray], right_images: Sequence[n
         CalibrationError: sizes differ, or fewer than ``min_pairs`` pairs show the board in both
             images (the message lists why each pair was rejected).
     """
-    import cv2
-
-    from torchmocap.geometry.camera import StereoRig
-
     if len(left_images) != len(right_images):
-        raise _calibration_error(f"{len(left_images)} left images but {len(right_images)} right images")
+        raise CalibrationError(f"{len(left_images)} left images but {len(right_images)} right images")
     names = list(names) if names is not None else [f"pair {i}" for i in range(len(left_images))]
     if not left_images:
-        raise _calibration_error("no image pairs given")
+        raise CalibrationError("no image pairs given")
     size = None
     obj = board_points(pattern, square_mm)
     per_cam = ([], [])  # image points of each camera where it found the board
@@ -154,13 +144,13 @@ def calibrate_stereo(left_images: Sequence[np.ndarray], right_images: Sequence[n
     for name, li, ri in zip(names, left_images, right_images):
         shapes = {tuple(li.shape[:2]), tuple(ri.shape[:2])}
         if len(shapes) != 1:
-            raise _calibration_error(f"{name}: the left image is {li.shape[1]}x{li.shape[0]} but the right one "
-                                     f"is {ri.shape[1]}x{ri.shape[0]}")
+            raise CalibrationError(f"{name}: the left image is {li.shape[1]}x{li.shape[0]} but the right one "
+                                   f"is {ri.shape[1]}x{ri.shape[0]}")
         hw = shapes.pop()
         if size is None:
             size = hw
         elif hw != size:
-            raise _calibration_error(f"{name}: images are {hw[1]}x{hw[0]}, the first pair's are {size[1]}x{size[0]}")
+            raise CalibrationError(f"{name}: images are {hw[1]}x{hw[0]}, the first pair's are {size[1]}x{size[0]}")
         cl, cr = find_corners(li, pattern), find_corners(ri, pattern)
         if cl is not None:
             per_cam[0].append(cl)
@@ -174,12 +164,12 @@ def calibrate_stereo(left_images: Sequence[np.ndarray], right_images: Sequence[n
         stereo_r.append(_same_orientation(cl, cr))
         used.append(name)
     if not used and not per_cam[0] and not per_cam[1]:
-        raise _calibration_error(f"the board ({pattern[0]}x{pattern[1]} inner corners) was found in none of the "
-                                 f"{len(names)} pairs: check the pattern (inner corners, COLSxROWS) and the images")
+        raise CalibrationError(f"the board ({pattern[0]}x{pattern[1]} inner corners) was found in none of the "
+                               f"{len(names)} pairs: check the pattern (inner corners, COLSxROWS) and the images")
     if len(used) < min_pairs:
         detail = "; ".join(f"{n}: {w}" for n, w in rejected) or "none rejected"
-        raise _calibration_error(f"only {len(used)} of {len(names)} pairs show the board in both images, need "
-                                 f"{min_pairs} ({detail})")
+        raise CalibrationError(f"only {len(used)} of {len(names)} pairs show the board in both images, need "
+                               f"{min_pairs} ({detail})")
     H, W = size
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
     rms_cam, Ks, Ds = [], [], []
@@ -215,7 +205,7 @@ def _expand(spec) -> list[Path]:
         return sorted(Path(q) for q in glob.glob(str(spec)))
     if p.is_file():
         return [p]
-    raise _calibration_error(f"{spec}: no such folder, file or glob match")
+    raise CalibrationError(f"{spec}: no such folder, file or glob match")
 
 
 def list_image_pairs(left, right) -> list[tuple[Path, Path]]:
@@ -229,14 +219,14 @@ def list_image_pairs(left, right) -> list[tuple[Path, Path]]:
     """
     L, R = _expand(left), _expand(right)
     if not L:
-        raise _calibration_error(f"{left}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        raise CalibrationError(f"{left}: no images ({', '.join(IMAGE_SUFFIXES)})")
     if not R:
-        raise _calibration_error(f"{right}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        raise CalibrationError(f"{right}: no images ({', '.join(IMAGE_SUFFIXES)})")
     by_name = {p.name: p for p in R}
     if all(p.name in by_name for p in L) and len(L) == len(R):
         return [(p, by_name[p.name]) for p in L]
     if len(L) != len(R):
-        raise _calibration_error(f"{left} has {len(L)} images but {right} has {len(R)}: every pair needs both")
+        raise CalibrationError(f"{left} has {len(L)} images but {right} has {len(R)}: every pair needs both")
     return list(zip(L, R))
 
 
@@ -244,8 +234,6 @@ def calibrate_from_files(left, right, pattern: tuple[int, int], square_mm: float
                          fix_k3: bool = True) -> CalibrationResult:
     """:func:`calibrate_stereo` on image files (see :func:`list_image_pairs`); an unreadable
     image rejects its pair with a message naming the file."""
-    import cv2
-
     lefts, rights, names, unreadable = [], [], [], []
     for lp, rp in list_image_pairs(left, right):
         li, ri = cv2.imread(str(lp), cv2.IMREAD_GRAYSCALE), cv2.imread(str(rp), cv2.IMREAD_GRAYSCALE)
@@ -258,7 +246,7 @@ def calibrate_from_files(left, right, pattern: tuple[int, int], square_mm: float
         rights.append(ri)
         names.append(name)
     if not lefts:
-        raise _calibration_error("no readable image pairs: " + "; ".join(f"{n}: {w}" for n, w in unreadable))
+        raise CalibrationError("no readable image pairs: " + "; ".join(f"{n}: {w}" for n, w in unreadable))
     result = calibrate_stereo(lefts, rights, pattern, square_mm, names, fix_k3=fix_k3)
     result.rejected = unreadable + result.rejected
     return result
@@ -269,8 +257,6 @@ def corners_picture(images: Sequence[tuple[np.ndarray, np.ndarray]], result: Cal
     """``[h, w, 3]`` BGR uint8: the first ``max_pairs`` used pairs (left | right, one pair per row)
     with the found corners drawn (OpenCV's colours run from the first corner to the last; the
     two images of a pair must show the same order)."""
-    import cv2
-
     rows = []
     for (li, ri), (cl, cr) in list(zip(images, result.corners))[:max_pairs]:
         row = []
@@ -280,81 +266,3 @@ def corners_picture(images: Sequence[tuple[np.ndarray, np.ndarray]], result: Cal
             row.append(bgr)
         rows.append(np.concatenate([row[0], np.full((row[0].shape[0], 4, 3), 255, np.uint8), row[1]], axis=1))
     return np.concatenate(rows, axis=0)
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line (scripts/calibrate_stereo.py)
-
-def _pattern(text: str) -> tuple[int, int]:
-    import argparse
-
-    try:
-        c, r = (int(v) for v in text.lower().split("x"))
-        if c < 2 or r < 2:
-            raise ValueError
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected inner corners as COLSxROWS, e.g. 9x6, got {text!r}") from None
-    return c, r
-
-
-def build_parser():
-    import argparse
-
-    ap = argparse.ArgumentParser(
-        prog="python scripts/calibrate_stereo.py",
-        description="Stereo calibration from chessboard image pairs -> calib.yaml (image_width, image_height, "
-                    "K1, D1, K2, D2, R, T in mm; X_right = R X_left + T).")
-    ap.add_argument("images", nargs="+", metavar="LEFT [RIGHT]",
-                    help="a folder holding left/ and right/, or the left and right image folders or globs "
-                         "(quote globs: 'shots/left_*.png')")
-    ap.add_argument("--pattern", type=_pattern, default=(9, 6),
-                    help="inner corners of the board, COLSxROWS (default 9x6: a board of 10 x 7 squares)")
-    ap.add_argument("--square-mm", type=float, required=True, help="side of one printed square, in mm (measure it)")
-    ap.add_argument("--out", default="calib.yaml", help="output calibration file (default calib.yaml)")
-    ap.add_argument("--k3", action="store_true", help="also estimate the k3 distortion coefficient (wide-angle lenses)")
-    ap.add_argument("--corners", default=None, metavar="PNG",
-                    help="save a picture of the corners found in the first pairs (to check the detection)")
-    return ap
-
-
-def main(argv=None) -> int:
-    """Run the calibration CLI; returns the exit status (2 on bad input, with one message)."""
-    import sys
-
-    from torchmocap.geometry.camera import CalibrationError, save_calib
-
-    args = build_parser().parse_args(argv)
-    try:
-        if len(args.images) == 1:
-            root = Path(args.images[0])
-            if not ((root / "left").is_dir() and (root / "right").is_dir()):
-                raise _calibration_error(f"{root}: expected a folder with left/ and right/ subfolders "
-                                         f"(or give LEFT and RIGHT)")
-            left, right = root / "left", root / "right"
-        elif len(args.images) == 2:
-            left, right = args.images
-        else:
-            raise _calibration_error(f"expected one folder or LEFT RIGHT, got {len(args.images)} paths "
-                                     f"(quote glob patterns so the shell does not expand them)")
-        if not args.square_mm > 0:
-            raise _calibration_error(f"--square-mm must be positive, got {args.square_mm}")
-        result = calibrate_from_files(left, right, args.pattern, args.square_mm, fix_k3=not args.k3)
-    except CalibrationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(result.report())
-    save_calib(result.rig, args.out)
-    print(f"RMS reprojection error {result.rms_px:.3f} px; wrote {args.out}")
-    if args.corners:
-        import cv2
-
-        used = set(result.used)
-        pairs = [(a, b) for a, b in list_image_pairs(left, right) if f"{a} + {b}" in used]
-        imgs = [(cv2.imread(str(a)), cv2.imread(str(b))) for a, b in pairs]
-        if not cv2.imwrite(str(args.corners), corners_picture(imgs, result, args.pattern)):
-            print(f"error: {args.corners}: cannot write the picture", file=sys.stderr)
-            return 2
-        print(f"wrote {args.corners}")
-    if result.rms_px > 1.0:
-        print("warning: RMS above 1 px: check the square size, blurred shots and the rejected pairs", file=sys.stderr)
-    return 0

@@ -1,6 +1,7 @@
-"""Pinhole cameras with OpenCV's distortion model, and the stereo rig.
+"""Pinhole cameras with OpenCV's distortion model, and the stereo rig: projection,
+undistortion, triangulation, epipolar geometry. Calibration files: :mod:`torchmocap.geometry.calib_io`.
 
-Conventions (DESIGN.md §3):
+Conventions (docs/conventions.md):
 - Camera frame is OpenCV's: x right, y down, z forward. Units are millimetres and pixels.
 - The world frame is the left camera's frame. ``X_right = R @ X_left + T`` (T in mm).
 - Pixel (u, v) = (column, row), pixel centres at integer coordinates.
@@ -12,25 +13,14 @@ runs in the dtype of the camera (float32 on the hot path, float64 in tests and t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
 
-__all__ = [
-    "CalibrationError",
-    "PinholeCamera",
-    "StereoRig",
-    "load_calib",
-    "save_calib",
-    "load_opencv_stereo",
-]
+from torchmocap.geometry.rotations import skew
 
-
-class CalibrationError(ValueError):
-    """A calibration file is missing, malformed or physically impossible."""
+__all__ = ["PinholeCamera", "StereoRig", "distort_normalized"]
 
 
 def _pad_distortion(dist: torch.Tensor) -> torch.Tensor:
@@ -180,12 +170,6 @@ class PinholeCamera:
         return d_cam @ self.R_cam_world  # R^T d for row vectors
 
 
-def _skew(v: torch.Tensor) -> torch.Tensor:
-    z = torch.zeros((), dtype=v.dtype, device=v.device)
-    return torch.stack((torch.stack((z, -v[2], v[1])), torch.stack((v[2], z, -v[0])),
-                        torch.stack((-v[1], v[0], z))))
-
-
 @dataclass(frozen=True)
 class StereoRig:
     """A calibrated stereo pair; the world frame is the left camera's frame.
@@ -279,7 +263,7 @@ class StereoRig:
 
     def fundamental_matrix(self) -> torch.Tensor:
         """``[3, 3]`` F for undistorted pixels: ``p_right^T F p_left = 0``."""
-        E = _skew(self.T_mm) @ self.R
+        E = skew(self.T_mm) @ self.R
         return torch.linalg.inv(self.right.K).T @ E @ torch.linalg.inv(self.left.K)
 
     def epipolar_distance(self, uv_left: torch.Tensor, uv_right: torch.Tensor) -> torch.Tensor:
@@ -305,154 +289,3 @@ class StereoRig:
         d_r = algebraic.abs() / torch.linalg.norm(line_r[..., :2], dim=-1)
         d_l = algebraic.abs() / torch.linalg.norm(line_l[..., :2], dim=-1)
         return (0.5 * (d_r + d_l)).to(uv_left.dtype)
-
-
-# ---------------------------------------------------------------------------------------------
-# Calibration files (DESIGN.md §5): OpenCV FileStorage YAML.
-
-def _open_storage(path: Path):
-    import cv2
-
-    if not path.is_file():
-        raise CalibrationError(f"{path}: calibration file not found")
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError) as exc:  # malformed YAML
-        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file ({detail})") from None
-    if not fs.isOpened():
-        raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file")
-    return fs
-
-
-def _read_matrix(fs, path: Path, key: str, shapes: tuple[tuple[int, int], ...]) -> np.ndarray:
-    node = fs.getNode(key)
-    if node.empty() or node.isNone():
-        raise CalibrationError(f"{path}: missing key '{key}'")
-    if node.isSeq():
-        mat = np.asarray([node.at(i).real() for i in range(node.size())], dtype=np.float64)[None]
-    else:
-        mat = node.mat()
-    if mat is None:
-        if node.isReal() or node.isInt():
-            mat = np.array([[node.real()]])
-        else:
-            raise CalibrationError(f"{path}: key '{key}' is not a matrix")
-    mat = np.asarray(mat, dtype=np.float64)
-    if mat.ndim == 1:
-        mat = mat[None]
-    if mat.shape not in shapes:
-        want = " or ".join(f"{r}x{c}" for r, c in shapes)
-        raise CalibrationError(f"{path}: key '{key}' has shape {mat.shape[0]}x{mat.shape[1]}, expected {want}")
-    if not np.all(np.isfinite(mat)):
-        raise CalibrationError(f"{path}: key '{key}' contains NaN or infinite values")
-    return mat
-
-
-def _read_int(fs, path: Path, key: str) -> int:
-    node = fs.getNode(key)
-    if node.empty() or node.isNone():
-        raise CalibrationError(f"{path}: missing key '{key}'")
-    value = node.real()
-    if not math.isfinite(value) or value <= 0 or value != int(value):
-        raise CalibrationError(f"{path}: key '{key}' must be a positive integer, got {value}")
-    return int(value)
-
-
-_DIST_SHAPES = ((1, 4), (4, 1), (1, 5), (5, 1), (1, 8), (8, 1))
-
-
-def _check_intrinsics(path: Path, key: str, K: np.ndarray) -> None:
-    if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise CalibrationError(f"{path}: key '{key}' has a non-positive focal length "
-                               f"(fx={K[0, 0]}, fy={K[1, 1]})")
-    if abs(K[2, 2] - 1.0) > 1e-9 or abs(K[1, 0]) > 1e-9 or abs(K[0, 1]) > 1e-9 or np.abs(K[2, :2]).max() > 1e-9:
-        raise CalibrationError(f"{path}: key '{key}' is not an intrinsic matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
-                               "(OpenCV's model has no skew)")
-
-
-def _check_rotation(path: Path, key: str, R: np.ndarray) -> None:
-    det = np.linalg.det(R)
-    if abs(det) < 1e-6:
-        raise CalibrationError(f"{path}: key '{key}' is singular (det = {det:.3g})")
-    if np.abs(R @ R.T - np.eye(3)).max() > 1e-4 or det < 0:
-        raise CalibrationError(f"{path}: key '{key}' is not a rotation matrix (R R^T != I or det != +1)")
-
-
-def load_calib(path, dtype: torch.dtype = torch.float64) -> StereoRig:
-    """Read ``calib.yaml`` (image_width, image_height, K1, D1, K2, D2, R, T in mm).
-
-    Raises:
-        CalibrationError: naming the file and the offending key.
-    """
-    path = Path(path)
-    fs = _open_storage(path)
-    try:
-        width = _read_int(fs, path, "image_width")
-        height = _read_int(fs, path, "image_height")
-        K1 = _read_matrix(fs, path, "K1", ((3, 3),))
-        D1 = _read_matrix(fs, path, "D1", _DIST_SHAPES)
-        K2 = _read_matrix(fs, path, "K2", ((3, 3),))
-        D2 = _read_matrix(fs, path, "D2", _DIST_SHAPES)
-        R = _read_matrix(fs, path, "R", ((3, 3),))
-        T = _read_matrix(fs, path, "T", ((3, 1), (1, 3)))
-    finally:
-        fs.release()
-    _check_intrinsics(path, "K1", K1)
-    _check_intrinsics(path, "K2", K2)
-    _check_rotation(path, "R", R)
-    if np.linalg.norm(T) <= 0:
-        raise CalibrationError(f"{path}: key 'T' is zero: the two cameras coincide")
-    return StereoRig.create(K1, D1.ravel(), K2, D2.ravel(), R, T.ravel(), width, height, dtype=dtype)
-
-
-def save_calib(rig: StereoRig, path) -> None:
-    """Write ``calib.yaml`` in the DESIGN.md §5 contract (cv2.FileStorage YAML)."""
-    import cv2
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    n = lambda t: t.detach().cpu().to(torch.float64).numpy()  # noqa: E731
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
-    fs.write("image_width", int(rig.width))
-    fs.write("image_height", int(rig.height))
-    fs.write("K1", n(rig.left.K))
-    fs.write("D1", n(rig.left.dist)[None])
-    fs.write("K2", n(rig.right.K))
-    fs.write("D2", n(rig.right.dist)[None])
-    fs.write("R", n(rig.R))
-    fs.write("T", n(rig.T_mm)[:, None])
-    fs.release()
-
-
-def load_opencv_stereo(intrinsics_path, extrinsics_path, image_size: tuple[int, int] | None = None,
-                       T_scale_mm: float = 1.0, dtype: torch.dtype = torch.float64) -> StereoRig:
-    """Read OpenCV's stereo_calib sample pair: intrinsics.yml (M1 D1 M2 D2), extrinsics.yml (R T).
-
-    Args:
-        image_size: (width, height); the sample files do not store it. When None, it is taken
-            from the left principal point as (2 cx + 1, 2 cy + 1), rounded.
-        T_scale_mm: millimetres per unit of T (the sample's unit is the chessboard square size).
-    """
-    ipath, epath = Path(intrinsics_path), Path(extrinsics_path)
-    fs = _open_storage(ipath)
-    try:
-        K1 = _read_matrix(fs, ipath, "M1", ((3, 3),))
-        D1 = _read_matrix(fs, ipath, "D1", _DIST_SHAPES)
-        K2 = _read_matrix(fs, ipath, "M2", ((3, 3),))
-        D2 = _read_matrix(fs, ipath, "D2", _DIST_SHAPES)
-    finally:
-        fs.release()
-    fs = _open_storage(epath)
-    try:
-        R = _read_matrix(fs, epath, "R", ((3, 3),))
-        T = _read_matrix(fs, epath, "T", ((3, 1), (1, 3)))
-    finally:
-        fs.release()
-    _check_intrinsics(ipath, "M1", K1)
-    _check_intrinsics(ipath, "M2", K2)
-    _check_rotation(epath, "R", R)
-    if image_size is None:
-        image_size = (int(round(2 * K1[0, 2] + 1)), int(round(2 * K1[1, 2] + 1)))
-    return StereoRig.create(K1, D1.ravel(), K2, D2.ravel(), R, T.ravel() * T_scale_mm,
-                            image_size[0], image_size[1], dtype=dtype)

@@ -1,13 +1,8 @@
-"""Learn the shirt and skin colour intervals (HSI) from one frame, and check them in a picture.
+"""Learn the shirt and skin colour intervals (HSI) from one ``[H, W, 3]`` uint8 RGB frame.
 
-    python -m torchmocap.imaging.colors SEQ --frame K [--shirt-box x0 y0 x1 y1] [--skin-box x0 y0 x1 y1]
-                                [--config BASE.yaml] [--out CONFIG.yaml] [--masks masks.png]
-
-SEQ is a sequence folder (DESIGN.md §5; its left image of frame K is used), an image file, or a
-video (``--side-by-side``: its left half). The intervals are written into a full TrackConfig
-YAML (``imaging.shirt_hsi`` / ``imaging.skin_hsi`` replaced, the rest from ``--config`` or the
-defaults); the masks picture shows the left image, the shirt mask and the skin mask side by side,
-made by the tracker's own image line with the learned intervals.
+``learn_colors(rgb) -> LearnedColors`` learns both (``python -m torchmocap.colors`` is its
+command line); ``learn_skin_for_shirt(rgb, shirt_hsi)`` learns the skin with a given shirt
+interval (the tracker's start-up).
 
 How the samples are chosen (pixel coordinates: x = column, y = row; boxes end-exclusive):
 
@@ -44,15 +39,17 @@ Intervals from samples, robust statistics plus margins:
 
 from __future__ import annotations
 
-import argparse
-import sys
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
+import torch
 
-__all__ = ["ColorError", "LearnedColors", "frame_hsi", "interval_from_samples", "learn_shirt", "learn_skin",
-           "learn_colors", "masks_picture", "main"]
+from torchmocap.imaging.config import ImagingConfig
+from torchmocap.imaging.hsi import rgb_to_hsi
+
+__all__ = ["ColorError", "LearnedColors", "SKIN_PRIOR", "frame_hsi", "interval_from_samples", "learn_shirt",
+           "learn_skin", "learn_colors", "learn_skin_for_shirt"]
 
 SKIN_PRIOR = (330.0, 60.0, 0.08, 0.70, 0.20, 0.98)
 """The broad skin prior (h_min, h_max, s_min, s_max, i_min, i_max) for automatic skin samples."""
@@ -83,11 +80,6 @@ class LearnedColors:
 def frame_hsi(rgb: np.ndarray, imaging=None) -> np.ndarray:
     """``[H, W, 3]`` uint8 RGB -> ``[H, W, 3]`` float32 HSI (hue deg, S, I), smoothed first with
     the image line's Gaussian (``imaging.smooth_kernel``/``smooth_sigma``) as the tracker does."""
-    import cv2
-    import torch
-
-    from torchmocap.imaging import ImagingConfig, rgb_to_hsi
-
     cfg = imaging or ImagingConfig()
     img = rgb.astype(np.float32) / 255.0
     if cfg.smooth_kernel > 1:
@@ -100,6 +92,12 @@ def frame_hsi(rgb: np.ndarray, imaging=None) -> np.ndarray:
 def _hue_distance(h: np.ndarray, centre: float) -> np.ndarray:
     """Signed circular difference ``h - centre`` in degrees, in [-180, 180)."""
     return (h - centre + 180.0) % 360.0 - 180.0
+
+
+def _circular_mean_deg(hue_deg: np.ndarray) -> float:
+    """Circular mean (deg, in [0, 360)) of hues ``[N]`` in degrees."""
+    r = np.radians(hue_deg)
+    return float(np.degrees(np.arctan2(np.sin(r).mean(), np.cos(r).mean()))) % 360.0
 
 
 def _in(hsi: np.ndarray, iv) -> np.ndarray:
@@ -121,8 +119,7 @@ def interval_from_samples(samples: np.ndarray, percentiles=(1.0, 99.0), hue_marg
     if len(samples) < 5:
         raise ColorError(f"too few sample pixels ({len(samples)}) to learn a colour")
     lo, hi = percentiles
-    rad = np.radians(samples[:, 0])
-    centre = float(np.degrees(np.arctan2(np.sin(rad).mean(), np.cos(rad).mean()))) % 360.0
+    centre = _circular_mean_deg(samples[:, 0])
     dh = _hue_distance(samples[:, 0], centre)
     h_lo, h_hi = np.percentile(dh, lo) - hue_margin, np.percentile(dh, hi) + hue_margin
     if h_hi - h_lo >= 360.0:
@@ -146,14 +143,11 @@ def _hue_peaks(hue: np.ndarray, k: int = 4) -> list[float]:
     out = []
     for b in peaks[:k]:  # refine to the circular mean of the peak's +-15 degrees
         sel = hue[np.abs(_hue_distance(hue, b * 10.0 + 5.0)) <= 15.0]
-        r = np.radians(sel)
-        out.append(float(np.degrees(np.arctan2(np.sin(r).mean(), np.cos(r).mean()))) % 360.0)
+        out.append(_circular_mean_deg(sel))
     return out
 
 
 def _components(mask: np.ndarray):
-    import cv2
-
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
     return n, labels, stats, centroids
 
@@ -229,8 +223,6 @@ def _skin_interval(hsi: np.ndarray, samples: np.ndarray) -> tuple[tuple, np.ndar
     saturation centred on the samples' medians +- 3.5 robust deviations (MAD x 1.48, at least 8
     degrees and 0.06), intensity from the 2nd/98th percentiles +- 0.08; S >= 0.05 always (grey
     pixels have hue 0, inside the skin hues)."""
-    import cv2
-
     core = cv2.erode(samples.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     if core.sum() >= max(20, 0.3 * samples.sum()):  # drop the blobs' rims: pixels blended with the background
         samples = core
@@ -240,8 +232,7 @@ def _skin_interval(hsi: np.ndarray, samples: np.ndarray) -> tuple[tuple, np.ndar
     px = hsi[samples].astype(np.float64)
     if len(px) < 5:
         raise ColorError(f"too few skin sample pixels ({len(px)})")
-    r = np.radians(px[:, 0])
-    centre = float(np.degrees(np.arctan2(np.sin(r).mean(), np.cos(r).mean()))) % 360.0
+    centre = _circular_mean_deg(px[:, 0])
     dh = _hue_distance(px[:, 0], centre)
     h_med = float(np.median(dh))
     h_dev = max(8.0, 3.5 * 1.4826 * float(np.median(np.abs(dh - h_med))))
@@ -256,8 +247,6 @@ def _skin_interval(hsi: np.ndarray, samples: np.ndarray) -> tuple[tuple, np.ndar
 def _skin_zone(shirt_mask: np.ndarray) -> np.ndarray:
     """Where the face and the hands can be: touching the shirt (dilated by 4 % of the image
     height) or above the shirt's top within the torso's columns (up to half a shirt height)."""
-    import cv2
-
     H, W = shirt_mask.shape
     ys, xs = np.nonzero(shirt_mask)
     sh = ys.max() + 1 - ys.min()
@@ -308,8 +297,7 @@ def _face_seed(hsi: np.ndarray, prior: np.ndarray, shirt_mask: np.ndarray):
         return None
     h = hsi[y0:top, x0:x1, 0][sel]
     s = hsi[y0:top, x0:x1, 1][sel]
-    r = np.radians(h)
-    centre = float(np.degrees(np.arctan2(np.sin(r).mean(), np.cos(r).mean()))) % 360.0
+    centre = _circular_mean_deg(h)
     return (centre + float(np.median(_hue_distance(h, centre)))) % 360.0, float(np.median(s))
 
 
@@ -374,156 +362,6 @@ def learn_colors(rgb: np.ndarray, shirt_box=None, skin_box=None, imaging=None) -
     return LearnedColors(shirt_iv, skin_iv, shirt_samples, skin_samples, shirt_how, skin_how)
 
 
-def _central_region_of(mask: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """The connected regions of ``mask`` that contain sample pixels."""
-    n, labels, _, _ = _components(mask)
-    hit = np.bincount(labels[samples & mask].ravel(), minlength=n) > 0
-    hit[0] = False
-    return hit[labels]
-
-
-def masks_picture(rgb: np.ndarray, shirt: np.ndarray, skin: np.ndarray, caption: str = "",
-                  boxes=(), scale: int | None = None) -> np.ndarray:
-    """``[h, 3 w, 3]`` uint8 RGB: the image (with ``boxes`` drawn), the shirt mask in blue and
-    the skin mask in orange, side by side, upscaled so that each panel is >= 320 px wide, with a
-    caption strip below."""
-    import cv2
-
-    H, W = shirt.shape
-    scale = scale or max(1, int(np.ceil(320 / W)))
-    panels = [rgb.copy(), np.zeros_like(rgb), np.zeros_like(rgb)]
-    panels[1][shirt] = (60, 110, 255)
-    panels[2][skin] = (255, 170, 90)
-    panels = [cv2.resize(p, (W * scale, H * scale), interpolation=cv2.INTER_NEAREST) for p in panels]
-    for (x0, y0, x1, y1), colour in boxes:
-        cv2.rectangle(panels[0], (x0 * scale, y0 * scale), (x1 * scale - 1, y1 * scale - 1), colour, 1)
-    for p, label in zip(panels, ("left image", "shirt mask", "skin mask")):
-        cv2.putText(p, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(p, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
-    sep = np.full((H * scale, 3, 3), 255, np.uint8)
-    out = np.concatenate([panels[0], sep, panels[1], sep, panels[2]], axis=1)
-    if caption:
-        lines = caption.split("\n")
-        strip = np.full((18 * len(lines) + 6, out.shape[1], 3), 255, np.uint8)
-        for k, line in enumerate(lines):
-            cv2.putText(strip, line, (4, 16 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-        out = np.concatenate([out, strip], axis=0)
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-
-def read_left_image(path, frame: int, side_by_side: bool = False) -> np.ndarray:
-    """The left image ``[H, W, 3]`` uint8 RGB of frame ``frame`` of a sequence folder, a video
-    (its left half with ``side_by_side``), or an image file (``frame`` ignored)."""
-    import cv2
-
-    from torchmocap.sources import open_sequence
-
-    path = Path(path)
-    if path.is_dir():
-        with open_sequence(path) as seq:
-            if not 0 <= frame < seq.num_frames:
-                raise ColorError(f"{path}: --frame {frame} is out of range (the sequence has {seq.num_frames} frames)")
-            f = seq[frame]
-            if f.missing:
-                raise ColorError(f"{path}: frame {frame} could not be read")
-            return f.left
-    if not path.is_file():
-        raise ColorError(f"{path}: no such sequence folder, image or video")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp",
-                                                                              ".tif", ".tiff") else None
-    if img is None:
-        cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            raise ColorError(f"{path}: neither an image nor a video OpenCV can read")
-        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
-        if count > 0 and not 0 <= frame < count:
-            cap.release()
-            raise ColorError(f"{path}: --frame {frame} is out of range (the video has {count} frames)")
-        cap.set(cv2.CAP_PROP_POS_FRAMES, frame)
-        ok, img = cap.read()
-        cap.release()
-        if not ok or img is None:
-            raise ColorError(f"{path}: frame {frame} could not be read")
-    if side_by_side:
-        img = img[:, : img.shape[1] // 2]
-    return np.ascontiguousarray(img[..., ::-1])
-
-
-def _fmt(iv) -> str:
-    return "[" + ", ".join(f"{v:g}" for v in iv) + "]"
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m torchmocap.imaging.colors", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("seq", metavar="SEQ", help="sequence folder, image file, or video")
-    ap.add_argument("--frame", type=int, default=0, help="frame number K (default 0)")
-    ap.add_argument("--shirt-box", type=int, nargs=4, metavar=("X0", "Y0", "X1", "Y1"), default=None,
-                    help="pixels of the shirt (left image; x = column; end exclusive)")
-    ap.add_argument("--skin-box", type=int, nargs=4, metavar=("X0", "Y0", "X1", "Y1"), default=None,
-                    help="pixels of skin, e.g. the face")
-    ap.add_argument("--side-by-side", action="store_true", help="SEQ is a side-by-side video: use its left half")
-    ap.add_argument("--config", default=None, help="base configuration (default: the defaults)")
-    ap.add_argument("--out", default=None, help="write the full configuration with the learned colours here")
-    ap.add_argument("--masks", default=None, help="write the picture of the masks here (PNG)")
-    return ap
-
-
-def main(argv=None) -> int:
-    import cv2
-
-    from torchmocap.tracking.config import ConfigError, load_config, replace_path, save_config
-    from torchmocap.imaging import ImageLine
-    from torchmocap.sources import SequenceError
-
-    args = build_parser().parse_args(argv)
-    try:
-        cfg = load_config(args.config)
-        rgb = read_left_image(args.seq, args.frame, args.side_by_side)
-        learned = learn_colors(rgb, args.shirt_box, args.skin_box, cfg.imaging)
-        try:
-            imaging = replace(cfg.imaging, shirt_hsi=learned.shirt_hsi, skin_hsi=learned.skin_hsi)
-        except ValueError as exc:
-            raise ColorError(f"the learned intervals are not valid: {exc}") from None
-        # the written intervals are the subject's and the camera's: the tracker must use them
-        # rather than re-learn its own from its first frame
-        cfg = replace_path(replace_path(cfg, "imaging", imaging), "tracker.learn_colors", False)
-        maps = ImageLine(imaging, backend="opencv")([rgb, rgb])
-        shirt = maps.shirt[0, 0].numpy() > 0.5
-        skin = maps.skin[0, 0].numpy() > 0.5
-        print(f"shirt_hsi: {_fmt(learned.shirt_hsi)}   ({learned.shirt_how}; {int(learned.shirt_samples.sum())} "
-              f"sample px; mask covers {100 * shirt.mean():.1f} % of the image)")
-        print(f"skin_hsi:  {_fmt(learned.skin_hsi)}   ({learned.skin_how}; {int(learned.skin_samples.sum())} "
-              f"sample px; mask covers {100 * skin.mean():.1f} % of the image)")
-        if args.out:
-            save_config(cfg, args.out)
-            print(f"wrote {args.out} (the full configuration with tracker.learn_colors false; use it with --config)")
-        else:
-            print("(no --out: nothing written; put these two lines under 'imaging:' in a config file)")
-        if args.masks:
-            boxes = [(tuple(b), c) for b, c in ((args.shirt_box, (0, 255, 255)), (args.skin_box, (255, 0, 255)))
-                     if b is not None]
-            caption = f"shirt_hsi {_fmt(learned.shirt_hsi)} ({learned.shirt_how})\n" \
-                      f"skin_hsi {_fmt(learned.skin_hsi)} ({learned.skin_how})"
-            pic = masks_picture(rgb, shirt, skin, caption, boxes)
-            Path(args.masks).parent.mkdir(parents=True, exist_ok=True)
-            if not cv2.imwrite(str(args.masks), pic[..., ::-1]):
-                raise ColorError(f"{args.masks}: cannot write the picture (a .png name?)")
-            print(f"wrote {args.masks}: left image | shirt mask | skin mask; check that they cover the "
-                  f"shirt and the face and hands only")
-    except (ColorError, ConfigError, SequenceError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
-
-
 def learn_skin_for_shirt(rgb: np.ndarray, shirt_hsi, imaging=None) -> tuple:
     """The skin interval learned from ``rgb [H, W, 3]`` with the shirt located by a *given*
     ``shirt_hsi`` interval (the tracker's start-up: the shirt colour is configured, the skin and
@@ -533,3 +371,11 @@ def learn_skin_for_shirt(rgb: np.ndarray, shirt_hsi, imaging=None) -> tuple:
     if count == 0:
         raise ColorError("no region of the configured shirt colour in the middle of the image")
     return learn_skin(hsi, shirt_mask)[0]
+
+
+def _central_region_of(mask: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """The connected regions of ``mask`` that contain sample pixels."""
+    n, labels, _, _ = _components(mask)
+    hit = np.bincount(labels[samples & mask].ravel(), minlength=n) > 0
+    hit[0] = False
+    return hit[labels]

@@ -50,7 +50,7 @@ class ImagingConfig:
     """Skin colour interval in HSI (head and hands). Default: hue 345 -> 34 deg (wraps through
     red), S 0.15-0.42 (skin is moderately saturated: this excludes grey walls and floors below
     and wood, orange and saturated reds above), I 0.2-0.98 (excludes dark shadows). Learn the
-    interval of a real person and camera with ``python -m torchmocap.imaging.colors``.
+    interval of a real person and camera with ``python -m torchmocap.colors``.
     """
     smooth_kernel: int = 3
     """Side of the square Gaussian kernel that smooths the input images (paper: 3 x 3). Odd."""

@@ -1,4 +1,4 @@
-"""Recorded stereo sequences (DESIGN.md §5): the reader the tracker and the evaluation use.
+"""Recorded stereo sequences (docs/formats.md §1): the reader the tracker and the evaluation use.
 
 A sequence is a folder::
 
@@ -20,39 +20,20 @@ from __future__ import annotations
 import csv
 import struct
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
+import cv2
 import numpy as np
 import yaml
+
+from torchmocap.body import JOINT_NAMES
+from torchmocap.sources.base import Frame, SequenceError, load_rig, load_subject_or_default
 
 __all__ = ["SequenceError", "Frame", "Sequence", "open_sequence", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".tif", ".tiff")
 _VIDEO_NAMES = ("left.mp4", "right.mp4")
-
-
-class SequenceError(ValueError):
-    """A sequence folder cannot be used; the message names the file and what is wrong."""
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One stereo frame.
-
-    Attributes:
-        index: frame number (0-based position in the sequence).
-        time_s: ``index / fps``.
-        left, right: ``[H, W, 3]`` uint8 RGB images, or None when ``missing``.
-        missing: True when the frame could not be read (a warning names the file).
-    """
-
-    index: int
-    time_s: float
-    left: np.ndarray | None
-    right: np.ndarray | None
-    missing: bool = False
 
 
 def _png_size(path: Path) -> tuple[int, int] | None:
@@ -77,8 +58,6 @@ class _ImageFolders:
 
     @staticmethod
     def _read(path: Path) -> np.ndarray | None:
-        import cv2
-
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             return None
@@ -101,8 +80,6 @@ class _ImageFolders:
 
 class _Videos:
     def __init__(self, left: Path, right: Path):
-        import cv2
-
         self.paths = (left, right)
         self.caps = []
         counts = []
@@ -121,8 +98,6 @@ class _Videos:
         return self.counts[0]
 
     def read(self, i: int):
-        import cv2
-
         if i != self._next:
             for cap in self.caps:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, i)
@@ -208,8 +183,6 @@ class Sequence:
 
     @property
     def truth_joint_names(self) -> tuple[str, ...]:
-        from torchmocap.body import JOINT_NAMES
-
         return tuple(JOINT_NAMES)
 
     @property
@@ -313,16 +286,13 @@ def _list_images(folder: Path) -> list[Path]:
 
 
 def open_sequence(path) -> Sequence:
-    """Open a sequence folder (DESIGN.md §5) and check it.
+    """Open a sequence folder (docs/formats.md §1) and check it.
 
     Raises:
         SequenceError: no such folder, missing or bad ``calib.yaml``, no frames, left and right
             frame counts differ, an image whose size is not the calibrated one, a bad
             ``subject.yaml`` or ``meta.yaml``.
     """
-    from torchmocap.body import SubjectError, SubjectMeasurements, load_subject
-    from torchmocap.geometry.camera import CalibrationError, load_calib
-
     path = Path(path)
     if not path.is_dir():
         raise SequenceError(f"{path}: no such sequence folder")
@@ -330,10 +300,7 @@ def open_sequence(path) -> Sequence:
     if not calib.is_file():
         raise SequenceError(f"{calib}: calibration file missing (every sequence needs calib.yaml: "
                             f"image_width, image_height, K1, D1, K2, D2, R, T)")
-    try:
-        rig = load_calib(calib)
-    except CalibrationError as exc:
-        raise SequenceError(str(exc)) from None
+    rig = load_rig(calib)
     meta: dict = {}
     meta_path = path / "meta.yaml"
     if meta_path.is_file():
@@ -343,14 +310,7 @@ def open_sequence(path) -> Sequence:
             raise SequenceError(f"{meta_path}: not valid YAML ({exc})") from None
         if not isinstance(meta, dict):
             raise SequenceError(f"{meta_path}: expected a mapping")
-    subject_path = path / "subject.yaml"
-    if subject_path.is_file():
-        try:
-            subject = load_subject(subject_path)
-        except SubjectError as exc:
-            raise SequenceError(str(exc)) from None
-    else:
-        subject = SubjectMeasurements()
+    subject = load_subject_or_default(path / "subject.yaml")
     W, H = rig.width, rig.height
     ldir, rdir = path / "left", path / "right"
     fps = meta.get("fps")

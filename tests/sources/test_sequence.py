@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from torchmocap.geometry.camera import StereoRig, save_calib
+from torchmocap.body import JOINT_NAMES
+from torchmocap.geometry import StereoRig, save_calib
 from torchmocap.sources import Frame, SequenceError, open_sequence
 
 W, H, T = 64, 48, 5
@@ -63,8 +64,6 @@ def test_truth_files(tmp_path):
     _write_seq(tmp_path / "seq")
     truth = tmp_path / "seq" / "truth"
     truth.mkdir()
-    from torchmocap.body import JOINT_NAMES
-
     rows = ["frame,joint,x_mm,y_mm,z_mm"]
     for f in range(T):
         for j, name in enumerate(JOINT_NAMES):

@@ -7,9 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from torchmocap.geometry.camera import StereoRig, save_calib
-from torchmocap.sources import Frame, SequenceError
-from torchmocap.sources.streams import DebugMaps, LiveStereoSource, ReadAhead, SideBySideSource
+from torchmocap.geometry import StereoRig, save_calib
+from torchmocap.imaging.colors import ColorError
+from torchmocap.sources import (DebugMaps, Frame, LiveStereoSource, ReadAhead, SequenceError, SideBySideSource,
+                               read_left_image)
 
 W, H = 64, 48
 
@@ -62,6 +63,25 @@ def test_side_by_side_errors_name_the_file(tmp_path, calib):
     (tmp_path / "junk.mp4").write_bytes(b"not a video")
     with pytest.raises(SequenceError, match=r"junk\.mp4"):
         SideBySideSource(tmp_path / "junk.mp4", calib)
+
+
+def test_read_left_image_of_an_image_and_a_side_by_side_video(tmp_path):
+    left, right = _pair(1)
+    png = tmp_path / "one.png"
+    cv2.imwrite(str(png), left)
+    assert np.array_equal(read_left_image(png, 7), left[..., ::-1])  # RGB; the frame number is ignored
+    path = tmp_path / "sbs.avi"
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (2 * W, H))
+    for i in range(3):
+        wr.write(np.concatenate(_pair(i), axis=1))
+    wr.release()
+    img = read_left_image(path, 2, side_by_side=True)
+    assert img.shape == (H, W, 3)
+    assert np.abs(img[8:-8, 8:-8].mean((0, 1)) - _pair(2)[0][0, 0, ::-1]).max() < 12
+    with pytest.raises(ColorError, match=r"--frame 5 is out of range \(the video has 3 frames\)"):
+        read_left_image(path, 5)
+    with pytest.raises(ColorError, match=r"nope\.png: no such"):
+        read_left_image(tmp_path / "nope.png", 0)
 
 
 class FakeCapture:

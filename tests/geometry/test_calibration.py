@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.geometry.calibration import board_points, calibrate_stereo, find_corners, list_image_pairs, main
-from torchmocap.geometry.camera import CalibrationError, load_calib
+from torchmocap.calibration import main
+from torchmocap.geometry import CalibrationError, load_calib
+from torchmocap.geometry.calibration import board_points, calibrate_stereo, find_corners, list_image_pairs
 from torchmocap.synth.chessboard import Board, BoardRenderer, random_board_poses, write_board_pairs
 from torchmocap.synth.scene import SceneConfig, make_rig
 

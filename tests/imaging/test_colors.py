@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from torchmocap.imaging.colors import ColorError, interval_from_samples, learn_colors, main
+from torchmocap.colors import main
+from torchmocap.imaging.colors import ColorError, interval_from_samples, learn_colors
 from torchmocap.config import load_config
 from torchmocap.imaging import ImageLine, ImagingConfig
 from torchmocap.sources import open_sequence

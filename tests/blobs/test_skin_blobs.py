@@ -1,12 +1,14 @@
-"""Skin blobs: filtering, stereo matching, triangulation, labelling (torchmocap.blobs.detection)."""
+"""Skin blobs: filtering, stereo matching, triangulation (torchmocap.blobs.detection), labelling
+(torchmocap.blobs.labelling)."""
 
 import cv2
 import numpy as np
 import pytest
 import torch
 
-from torchmocap.geometry.camera import StereoRig
-from torchmocap.blobs import BlobConfig, BlobDetector, BlobObservation, Blobs, assign_nearest, detect_blobs, find_blobs, label_blobs, local_blobs, match_blobs
+from torchmocap.geometry import StereoRig
+from torchmocap.blobs import (BlobConfig, BlobDetector, BlobObservation, Blobs, assign_nearest, detect_blobs, find_blobs,
+                              label_blobs, local_blobs, match_blobs)
 from torchmocap.imaging import ImageLine
 from torchmocap.blobs.local_search import row_edge_disparity
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.geometry.camera import CalibrationError, StereoRig, load_calib, load_opencv_stereo, save_calib
+from torchmocap.geometry import CalibrationError, StereoRig, load_calib, load_opencv_stereo, save_calib
 
 
 def make_rig(dist_left, dist_right):
@@ -87,6 +87,14 @@ def test_epipolar_distance():
     # wrong pairs are far from each other's epipolar lines
     d_wrong = rig.epipolar_distance(uv[:, 0], uv.flip(0)[:, 1])
     assert float(d_wrong.median()) > 5.0
+
+
+def test_fundamental_matrix_is_the_essential_matrix_in_pixels():
+    rig = make_rig(*RIGS["5 coefficients"])
+    R, T = rig.R.numpy(), rig.T_mm.numpy()
+    T_cross = np.stack([np.cross(T, e) for e in np.eye(3)], axis=1)  # [T]x, column j = T x e_j
+    F = np.linalg.inv(rig.right.K.numpy()).T @ T_cross @ R @ np.linalg.inv(rig.left.K.numpy())
+    assert np.abs(rig.fundamental_matrix().numpy() - F).max() <= 1e-12 * np.abs(F).max()
 
 
 def test_calib_round_trip_and_cv2_readable(tmp_path):
