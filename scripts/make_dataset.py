@@ -1,9 +1,9 @@
 #!/usr/bin/env python
-"""Render one synthetic stereo sequence folder with ground truth (DESIGN.md §5, §6).
+"""Render one synthetic stereo sequence folder with ground truth (docs/formats.md sections 1, 9).
 
     python scripts/make_dataset.py --motion procedural:wave --scene cluttered --seconds 10 \
         --seed 1 --out data/wave_cluttered --contact-sheet
-    python scripts/make_dataset.py --motion ../shared/data/mocap/cmu_002_05.bvh --scene hard \
+    python scripts/make_dataset.py --motion /path/to/mocap/cmu_002_05.bvh --scene hard \
         --seconds 8 --seed 2 --out data/punch_hard --size 640x480 --fps 60
 
 Writes SEQ/calib.yaml, SEQ/left/*.png, SEQ/right/*.png, SEQ/subject.yaml, SEQ/meta.yaml (every
@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from torchmocap.synth.scene import SCENE_LEVELS, SceneConfig, make_scene  # noqa: E402
+from torchmocap.synth.scene import SCENE_LEVELS, make_scene  # noqa: E402
 
 
 def parse_size(text: str) -> tuple[int, int]:

@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Write the standard synthetic benchmark suite in one call.
 
-    python scripts/make_suite.py --mocap-dir ../shared/data/mocap --out suite
-    python scripts/make_suite.py --mocap-dir ../shared/data/mocap --out suite --levels clean,hard --seconds 6
+    python scripts/make_suite.py --mocap-dir /path/to/mocap --out suite
+    python scripts/make_suite.py --mocap-dir /path/to/mocap --out suite --levels clean,hard --seconds 6
 
 Every ``*.bvh`` in --mocap-dir plus every procedural motion, times every level in --levels,
 each with a fixed seed derived from its name (so the suite regenerates identically), each
@@ -22,7 +22,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.synth.motion import list_procedural  # noqa: E402
-from torchmocap.synth.scene import SCENE_LEVELS, make_scene  # noqa: E402
+from torchmocap.synth.scene import SCENE_LEVELS, SceneConfig, load_scene_motion, make_scene  # noqa: E402
 
 from make_dataset import parse_size  # noqa: E402
 
@@ -77,11 +77,9 @@ def main(argv=None) -> int:
             status = "kept"
         else:
             try:
-                from torchmocap.synth.scene import SceneConfig, _load_motion
-
                 if spec not in motions:  # one retargeting per motion, shared by its levels
                     cfg = SceneConfig(fps=args.fps, seconds=args.seconds)
-                    motions = {spec: _load_motion(spec, cfg)}
+                    motions = {spec: load_scene_motion(spec, cfg)}
                 make_scene(spec, level, args.seconds, seed, seq, w, h, args.fps, motion=motions[spec],
                            contact_sheet_frames=6)
                 status = "written"

@@ -5,7 +5,7 @@
 FOLDER defaults to $TORCHMOCAP_MOCAP_DIR or ``shared/data/mocap`` beside the checkout. Each
 file: parse, map its skeleton family onto our key points, resample to ``--fps``, place it
 2.5 m in front of the left camera, measure the subject, fit all frames at once by batched IK
-(torchmocap.synth.retarget.fit_body_model). Prints a markdown table of the mean residual (mm)
+(torchmocap.synth.ik.fit_body_model). Prints a markdown table of the mean residual (mm)
 per key point and file; the arms' target is under 30 mm.
 """
 from __future__ import annotations
@@ -29,6 +29,8 @@ SHORT = {"pelvis": "pelv", "neck": "neck", "head": "head", "left_shoulder": "lSh
 
 
 def default_folder() -> Path:
+    """$TORCHMOCAP_MOCAP_DIR, else the workspace's shared mocap folder beside the checkout
+    (``../shared/data/mocap``: a default of this script only; the package never reads it)."""
     env = os.environ.get("TORCHMOCAP_MOCAP_DIR")
     return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap"
 

@@ -1,11 +1,10 @@
 """BVH parser and vectorised FK against hand-computed float64 references."""
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import mocap_dir
 from torchmocap.synth.bvh import BvhError, load_bvh, parse_bvh
 
 REF_BVH = """HIERARCHY
@@ -139,12 +138,6 @@ def test_load_bvh_names_missing_file(tmp_path):
         load_bvh(tmp_path / "nope.bvh")
 
 
-def _mocap_dir():
-    env = os.environ.get("TORCHMOCAP_MOCAP_DIR")
-    d = Path(env) if env else Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap"
-    return d if d.is_dir() and any(d.glob("*.bvh")) else None
-
-
 def naive_fk_frame(m, row):
     """Recursive per-frame FK with plain 4x4 matrices (independent of the vectorised code)."""
     out = {}
@@ -165,9 +158,9 @@ def naive_fk_frame(m, row):
 
 
 def test_vectorised_fk_equals_naive_fk_on_a_real_file():
-    d = _mocap_dir()
+    d = mocap_dir()
     if d is None:
-        pytest.skip("mocap folder ../shared/data/mocap not present")
+        pytest.skip("mocap folder ../shared/data/mocap (or TORCHMOCAP_MOCAP_DIR) not present")
     for name in ("cmu_002_03.bvh", "cmu_131_01_native31.bvh", "cmu_61_01_salsa_follow.bvh"):
         if not (d / name).is_file():
             continue

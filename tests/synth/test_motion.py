@@ -1,30 +1,23 @@
 """Motions: BVH family mappings, stage -> camera placement, retargeting IK, procedural motions."""
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from conftest import mocap_dir
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.synth import procedural as proc
 from torchmocap.synth.bvh import load_bvh, parse_bvh
-from torchmocap.synth.motion import (FAMILIES, Motion, RetargetError, UPPER_KEYPOINTS, detect_family,
+from torchmocap.synth.motion import (FAMILIES, JOINT_NAMES, Motion, RetargetError, detect_family,
                                      fit_body_model, horizontal_travel_mm, initial_guess, list_procedural,
                                      load_motion, map_bvh, procedural_motion, remove_travel,
                                      resample_keypoints, stage_to_camera, subject_from_keypoints)
 
 
-def _mocap_dir():
-    env = os.environ.get("TORCHMOCAP_MOCAP_DIR")
-    d = Path(env) if env else Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap"
-    return d.resolve() if d.is_dir() and any(d.glob("*.bvh")) else None
-
-
 @pytest.fixture(scope="module")
 def mocap():
-    d = _mocap_dir()
+    d = mocap_dir()
     if d is None:
         pytest.skip("mocap folder ../shared/data/mocap (or TORCHMOCAP_MOCAP_DIR) not present")
     return d
@@ -118,6 +111,19 @@ def test_classic_cmu31_family_maps_a_t_pose():
     assert s.face_forward[0] == pytest.approx([1.0, 0.0, 0.0], abs=1e-9)
 
 
+def test_stature_is_measured_against_the_feet_not_the_floor():
+    """A clip that leaves the floor (a jump in its last 15 of 40 frames) keeps the standing
+    stature: the head top is measured above the feet of the same frame."""
+    standing = parse_bvh(_classic_cmu_bvh(), source="standing.bvh")
+    jumping = parse_bvh(_classic_cmu_bvh(), source="jump.bvh")
+    jumping.frames[25:, 1] += 8.0  # root 8 units (450 mm) higher: in the air
+    s, j = map_bvh(standing), map_bvh(jumping)
+    u = 25.4 / 0.45
+    assert s.stature_mm == pytest.approx((0.5 + 7.5 + 7.3 + 1 + 2.2 + 2.2 + 1.8 + 1 + 1 + 3) * u, rel=1e-9)
+    assert j.stature_mm == pytest.approx(s.stature_mm, rel=1e-12)
+    assert j.keypoints_mm[30, j.index("head"), 2] - s.keypoints_mm[30, s.index("head"), 2] == pytest.approx(8 * u)
+
+
 def test_unknown_skeleton_raises_naming_the_file():
     text = ("HIERARCHY\nROOT Body {\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Yrotation Xrotation\n"
             "End Site { OFFSET 0 1 0 }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0 0 0\n")
@@ -201,7 +207,7 @@ def test_ik_recovers_known_poses_exactly(model):
     fit = fit_body_model(kp, model, fps=20, init=init)
     assert fit.q.shape == q.shape
     assert max(fit.per_joint_mm.values()) < 1.0, fit.per_joint_mm
-    assert set(fit.per_joint_mm) == set(UPPER_KEYPOINTS)
+    assert set(fit.per_joint_mm) == set(JOINT_NAMES)
     assert ((fit.q >= model.lower) & (fit.q <= model.upper)).all()
     # arm and root angles are observable from the key points: recovered
     err = (fit.q - q).abs()

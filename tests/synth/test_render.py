@@ -6,8 +6,10 @@ import pytest
 import torch
 
 from torchmocap.geometry.camera import PinholeCamera, StereoRig
-from torchmocap.synth.render import (KEYPOINT_NAMES, PART, SKIN_PARTS, Backdrop, CameraModel, Ellipsoid,
-                                     RoundCone, StereoRenderer, body_primitives, camera_rays, rig_cameras)
+from torchmocap.synth.avatar import PART, SKIN_PARTS, body_primitives
+from torchmocap.synth.keypoints import ALL_KEYPOINTS
+from torchmocap.synth.raycast import CameraModel, Ellipsoid, RoundCone, camera_rays, rig_cameras
+from torchmocap.synth.render import Backdrop, StereoRenderer
 
 W, H = 160, 120
 K = np.array([[195.0, 0.0, 79.5], [0.0, 195.0, 59.5], [0.0, 0.0, 1.0]])
@@ -31,7 +33,7 @@ def test_rays_reproject_through_the_tracker_camera_model():
 def test_keypoint_names_follow_the_tracker_order():
     from torchmocap.body import JOINT_NAMES
 
-    assert KEYPOINT_NAMES[:11] == tuple(JOINT_NAMES)
+    assert ALL_KEYPOINTS[:11] == tuple(JOINT_NAMES)
 
 
 def _ray_sphere_depth(d, c, r):
@@ -121,7 +123,7 @@ def test_body_is_shirt_and_skin_where_it_should_be():
     kp, head_R = _rest_keypoints()
     res = r.render(body_primitives(kp, head_axes=head_R), poses)
     uv = rig.project(torch.from_numpy(kp)).numpy()  # [K, C, 2]
-    names = list(KEYPOINT_NAMES)
+    names = list(ALL_KEYPOINTS)
     for c in range(2):
         at = lambda j: res.part[c, int(round(uv[j, c, 1])), int(round(uv[j, c, 0]))]  # noqa: E731
         assert at(names.index("left_hand")) == PART["left_hand"]
@@ -153,7 +155,7 @@ def test_stereo_disparity_and_distortion_consistent_with_calibration():
     uv = rig.project(torch.from_numpy(kp)).numpy()
     for c in range(2):
         for name in ("left_hand", "right_hand"):
-            u, v = uv[KEYPOINT_NAMES.index(name), c]
+            u, v = uv[ALL_KEYPOINTS.index(name), c]
             blob = np.argwhere(res.part[c] == PART[name])
             centre = blob.mean(0)[::-1]
             assert np.linalg.norm(centre - (u, v)) < 2.5
@@ -243,7 +245,7 @@ def test_truth_projects_onto_skin_and_shirt(clean_seq):
     uv = seq.rig.project(J).numpy()  # [T, 11, C, 2]
     z = J[..., 2].numpy()
     f = float(seq.rig.left.K[0, 0])
-    names = list(KEYPOINT_NAMES)
+    names = list(ALL_KEYPOINTS)
     vv, uu = np.mgrid[0:SEQ_H, 0:SEQ_W]
     for frame in seq:
         for c, img in enumerate((frame.left, frame.right)):

@@ -34,7 +34,9 @@ import re
 
 import numpy as np
 
-__all__ = ["BvhError", "BvhMotion", "load_bvh", "parse_bvh", "euler_to_matrix"]
+from torchmocap.geometry.rotations import euler_to_matrix
+
+__all__ = ["BvhError", "BvhMotion", "load_bvh", "parse_bvh"]
 
 _POS = ("Xposition", "Yposition", "Zposition")
 _ROT = ("Xrotation", "Yrotation", "Zrotation")
@@ -192,24 +194,6 @@ class BvhMotion:
                          np.zeros((1, self.frames.shape[1])), self.frame_time_s,
                          list(self.is_end_site), self.source, self.position_mode)
         return zero.global_positions()[0]
-
-
-def euler_to_matrix(angles_rad: np.ndarray, axes: str) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] = R_axes[0](a0) @ R_axes[1](a1) @ ... for angles [..., n]."""
-    angles_rad = np.asarray(angles_rad, dtype=np.float64)
-    out = np.broadcast_to(np.eye(3), angles_rad.shape[:-1] + (3, 3)).copy()
-    for i, a in enumerate(axes.upper()):
-        c, s = np.cos(angles_rad[..., i]), np.sin(angles_rad[..., i])
-        M = np.zeros(angles_rad.shape[:-1] + (3, 3))
-        k = "XYZ".index(a)
-        i1, i2 = [(1, 2), (2, 0), (0, 1)][k]
-        M[..., k, k] = 1.0
-        M[..., i1, i1] = c
-        M[..., i2, i2] = c
-        M[..., i1, i2] = -s
-        M[..., i2, i1] = s
-        out = out @ M
-    return out
 
 
 def _canon(c: str, source: str) -> str:

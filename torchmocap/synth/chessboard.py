@@ -16,12 +16,15 @@ at ``(i * square_mm, j * square_mm, 0)``, the same points (and order) as
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
+
+from torchmocap.geometry.calib_io import save_calib
+from torchmocap.geometry.rotations import euler_to_matrix
 
 __all__ = ["Board", "BoardRenderer", "random_board_poses", "render_board_pairs", "write_board_pairs"]
 
@@ -64,14 +67,6 @@ class Board:
         m = (1.0 + self.margin_squares) * s
         on_board = (x_mm >= -m) & (x_mm <= (c - 1) * s + m) & (y_mm >= -m) & (y_mm <= (r - 1) * s + m)
         return np.where(black, 0.08, 0.92), on_board
-
-
-def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
-    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
 
 
 class BoardRenderer:
@@ -191,7 +186,9 @@ def random_board_poses(rig, board: Board, n: int, seed: int = 0, distance_mm=(45
         u, v = rng.uniform(0.3 * W, 0.7 * W), rng.uniform(0.3 * H, 0.7 * H)
         target = np.array([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
         tilt = np.radians(max_tilt_deg)
-        R = _rotation(rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), np.radians(rng.uniform(-max_spin_deg, max_spin_deg)))
+        rx, ry = rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt)
+        rz = np.radians(rng.uniform(-max_spin_deg, max_spin_deg))
+        R = euler_to_matrix([rz, ry, rx], "ZYX")  # Rz @ Ry @ Rx
         t = target - R @ centre_board
         outline = board.outline_mm() @ R.T + t
         uv, depth = rig64.project_with_depth(torch.as_tensor(outline))
@@ -228,10 +225,6 @@ def write_board_pairs(out_dir, rig, n: int = 12, board: Board | None = None, see
                       **kw) -> Path:
     """Render pairs into ``out_dir/left/NNN.png`` and ``out_dir/right/NNN.png``; the true rig goes
     to ``out_dir/true_calib.yaml``. Returns ``out_dir``."""
-    import cv2
-
-    from torchmocap.geometry.camera import save_calib
-
     out = Path(out_dir)
     for side in ("left", "right"):
         (out / side).mkdir(parents=True, exist_ok=True)

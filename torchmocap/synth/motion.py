@@ -8,11 +8,11 @@ A BVH spec (a path) goes: parse (:mod:`.bvh`) -> named family mapping onto our k
 a stage frame (:func:`.retarget.map_bvh`) -> crop and resample the key point positions to
 ``fps`` by linear interpolation -> place the subject ``distance_mm`` in front of the left
 camera, facing it (:func:`.retarget.stage_to_camera`) -> measure the subject unless one is
-given -> batched IK of the BodyModel over all frames (:func:`.retarget.fit_body_model`), whose
-per-joint residual is reported in ``fit_residual_mm``.
+given (:func:`.measure.subject_from_keypoints`) -> batched IK of the BodyModel over all frames
+(:func:`.ik.fit_body_model`), whose per-joint residual is reported in ``fit_residual_mm``.
 
-The parts live in :mod:`.bvh`, :mod:`.retarget` and :mod:`.procedural`; this module re-exports
-their public names.
+The parts live in :mod:`.bvh`, :mod:`.families`, :mod:`.retarget`, :mod:`.measure`, :mod:`.ik`
+and :mod:`.procedural`; this module re-exports their public names.
 """
 from __future__ import annotations
 
@@ -21,13 +21,18 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.synth.bvh import BvhError, BvhMotion, load_bvh, parse_bvh
+from torchmocap.synth.families import FAMILIES, RetargetError, SkeletonFamily, detect_family
+from torchmocap.synth.ik import FitResult, fit_body_model, initial_guess
+from torchmocap.synth.keypoints import ALL_KEYPOINTS, JOINT_NAMES, LEG_KEYPOINTS
+from torchmocap.synth.measure import subject_from_keypoints
 from torchmocap.synth.procedural import list_procedural, procedural_motion
-from torchmocap.synth.retarget import (ALL_KEYPOINTS, FAMILIES, LEG_KEYPOINTS, UPPER_KEYPOINTS, FitResult, RetargetError,
-                       SkeletonFamily, StageKeypoints, camera_from_stage_transform, detect_family,
-                       fit_body_model, horizontal_travel_mm, initial_guess, load_bvh_keypoints, map_bvh,
-                       remove_travel, resample_keypoints, stage_to_camera, subject_from_keypoints)
+from torchmocap.synth.retarget import (StageKeypoints, camera_from_stage_transform, horizontal_travel_mm,
+                                       load_bvh_keypoints, map_bvh, remove_travel, resample_keypoints,
+                                       stage_to_camera)
 
 __all__ = [
     "Motion", "load_motion", "motion_from_keypoints", "procedural_motion", "list_procedural",
@@ -35,7 +40,7 @@ __all__ = [
     "StageKeypoints", "FitResult", "detect_family", "map_bvh", "load_bvh_keypoints",
     "resample_keypoints", "remove_travel", "horizontal_travel_mm", "stage_to_camera",
     "camera_from_stage_transform", "subject_from_keypoints",
-    "fit_body_model", "initial_guess", "UPPER_KEYPOINTS", "LEG_KEYPOINTS", "ALL_KEYPOINTS",
+    "fit_body_model", "initial_guess", "JOINT_NAMES", "LEG_KEYPOINTS", "ALL_KEYPOINTS",
 ]
 
 
@@ -56,7 +61,7 @@ class Motion:
     info: family, unit, stature, start frame, seed, ...
     """
 
-    q: "torch.Tensor"
+    q: torch.Tensor
     fps: float
     subject: object
     source: str
@@ -64,8 +69,8 @@ class Motion:
     kind: str = "upper17"
     dof_names: list[str] = field(default_factory=list)
     keypoint_names: list[str] = field(default_factory=list)
-    keypoints_mm: "torch.Tensor | None" = None
-    head_axes: "torch.Tensor | None" = None
+    keypoints_mm: torch.Tensor | None = None
+    head_axes: torch.Tensor | None = None
     target_keypoints_mm: np.ndarray | None = None
     target_names: tuple[str, ...] | None = None
     T_cam_stage: np.ndarray | None = None
@@ -85,9 +90,6 @@ class Motion:
 
 
 def _finish(q, fps, subject, source, residual, kind, model=None, **extra) -> Motion:
-    import torch
-    from torchmocap.body import BodyModel
-
     model = model if model is not None else BodyModel(subject, kind=kind)
     with torch.no_grad():
         pose = model.forward(q)
@@ -111,8 +113,6 @@ def motion_from_keypoints(stage: StageKeypoints, fps: float = 30.0, seconds: flo
         the spot), or "auto": remove it when the pelvis travels more than ``max_travel_mm``
         (a 5 m walk toward the camera leaves the model's root depth range, 0.8-6 m).
     """
-    from torchmocap.body import BodyModel
-
     kp, face = stage.keypoints_mm, stage.face_forward
     i0 = int(round(start_s * stage.fps))
     if not 0 <= i0 < stage.n_frames:
@@ -164,8 +164,6 @@ def load_motion(spec: str, fps: float = 30.0, seconds: float | None = None, subj
         (:func:`motion_from_keypoints`).
     """
     if spec.startswith("procedural:"):
-        from torchmocap.body import SubjectMeasurements
-
         if bvh_options:
             raise TypeError(f"options {sorted(bvh_options)} apply to BVH motions only")
         name = spec.split(":", 1)[1]

@@ -17,6 +17,9 @@ import math
 from typing import Callable
 
 import numpy as np
+import torch
+
+from torchmocap.body.skeleton import SKELETONS
 
 __all__ = ["PROCEDURAL_MOTIONS", "list_procedural", "procedural_motion"]
 
@@ -173,9 +176,6 @@ def procedural_motion(name: str, seconds: float = 4.0, fps: float = 30.0, seed: 
                       kind: str = "upper17", distance_mm: float = 2500.0):
     """``q [T, D]`` float32 torch tensor (rad; root translation mm, left camera frame),
     T = round(seconds * fps), DOF order of ``BodyModel(kind).dof_names``."""
-    import torch
-    from torchmocap.body.skeleton import SKELETONS
-
     if name not in PROCEDURAL_MOTIONS:
         raise ValueError(f"unknown procedural motion {name!r} (known: {', '.join(PROCEDURAL_MOTIONS)})")
     if kind not in SKELETONS:
