@@ -4,8 +4,8 @@
     python scripts/ablation.py --suite SUITE --particles 100 300 1000 3000 \\
         --likelihoods eq2 eq6 eq3 eq9 eq2+eq3 eq6+eq9 --runs 3 --out ablation
 
-For every likelihood x N it runs ``torchmocap.evaluation.suite.evaluate`` on the suite (every sequence
-with ground truth, seeds 0..R-1; --batched / --serial as in ``torchmocap.evaluation.suite``) into
+For every likelihood x N it runs ``torchmocap.evaluation.suite.evaluate`` on the suite (every
+sequence with ground truth, seeds 0..R-1; --batched / --serial as in ``python -m torchmocap.evaluate``) into
 OUT/<likelihood>/N<N>/, then writes OUT/ablation.md (tables), OUT/ablation.csv,
 OUT/ablation.json and OUT/ablation.png (MPJPE and PCK@100 against N, log x axis, one line per
 likelihood, whiskers: std over runs).
@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     base = load_config(args.config)
     if args.device:
-        base = replace_path(base, "tracker.device", args.device)
+        base = replace_path(base, "compute.device", args.device)
     particles = sorted(args.particles)
     mode = {True: "batched", False: "serial", None: "batched on CUDA, serial on the CPU"}[args.batched]
     note = (f"{args.runs} runs per sequence, {mode}, "

@@ -6,9 +6,9 @@ The tracker issue's acceptance table. Render the scenes first, e.g.
       python scripts/make_dataset.py --motion procedural:$m --scene cluttered --seconds 4 --seed 0 --out scenes/$m
     done
     for b in cmu_005_12 cmu_002_05 cmu_005_02 cmu_007_01 cmu_006_02; do
-      python scripts/make_dataset.py --motion ../shared/data/mocap/$b.bvh --scene cluttered --seconds 4 --seed 0 --out scenes/$b
-    done
-    python scripts/acceptance_table.py --scenes scenes/* --seeds 0 1 2 --config configs/paper.yaml --out runs/paper
+      python scripts/make_dataset.py --motion MOCAP/$b.bvh --scene cluttered --seconds 4 --seed 0 --out scenes/$b
+    done                              # MOCAP: a folder of CMU BVH clips
+    python scripts/acceptance_table.py --scenes scenes/* --seeds 0 1 2 --config configs/paper_plus.yaml --out runs/paper_plus
 
 Each run uses one torch thread; ``--workers`` runs go side by side.
 """
@@ -27,9 +27,9 @@ def track_one(job):
 
     torch.set_num_threads(1)
     from torchmocap.config import load_config, replace_path
-    from torchmocap.track import track_sequence
+    from torchmocap.pipeline import track_sequence
 
-    cfg = replace_path(replace_path(load_config(config), "tracker.seed", seed), "tracker.device", "cpu")
+    cfg = replace_path(replace_path(load_config(config), "tracker.seed", seed), "compute.device", "cpu")
     m = track_sequence(seq, out, cfg, quiet=True, max_frames=frames)["metrics"]
     return Path(seq).name, seed, m["mpjpe_mm"], m["frames_to_init"], m["max_error_after_init_mm"], \
         m["lost_frames_after_init"]

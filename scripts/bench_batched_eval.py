@@ -4,8 +4,8 @@
     python scripts/bench_batched_eval.py                          # renders 2 scenes, 4 runs each
     python scripts/bench_batched_eval.py SUITE --runs 3 --particles 1000 --max-frames 100 --out DIR
 
-Tracks the same jobs (every sequence x seeds 0..R-1) twice, serially (``track.track_sequence``,
-one Tracker per run) and batched (``evaluate.run_batched``, up to --max-batch runs per batch),
+Tracks the same jobs (every sequence x seeds 0..R-1) twice, serially (``pipeline.track_sequence``,
+one Tracker per run) and batched (``evaluation.jobs.run_batched``, up to --max-batch runs per batch),
 and prints the wall time of each (--repeats times, in the order serial, batched, batched,
 serial, ... so that a drifting machine load hits both alike), the speed-up, the per-stage
 times, and the accuracy of both modes: mean MPJPE over the runs of each sequence with its standard error (std / sqrt(R)).
@@ -29,7 +29,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from torchmocap.config import load_config, replace_path  # noqa: E402
-from torchmocap.evaluation.suite import aggregate, expand_sequences, make_jobs, measure_run, run_batched, run_serial  # noqa: E402
+from torchmocap.evaluation.jobs import expand_sequences, make_jobs, run_batched, run_serial  # noqa: E402
+from torchmocap.evaluation.report import aggregate, measure_run  # noqa: E402
 
 
 def render_default(root: Path, seconds: float, size) -> list[Path]:
@@ -68,7 +69,7 @@ def main(argv=None) -> int:
         print(f"rendering 2 scenes ({args.seconds:g} s, {w}x{h}) ...", flush=True)
         seqs = render_default(Path(tmp.name) / "scenes", args.seconds, (w, h))
     cfg = replace_path(load_config(args.config), "filter.particles", args.particles)
-    cfg = replace_path(cfg, "tracker.device", "cpu" if not torch.cuda.is_available() else cfg.tracker.device)
+    cfg = replace_path(cfg, "compute.device", "cpu" if not torch.cuda.is_available() else cfg.compute.device)
     load0 = os.getloadavg()
     modes: dict = {}
     walls: dict = {"serial": [], "batched": []}

@@ -8,8 +8,8 @@ fig6_dx80.png, results.md (the tables, also printed) and config.json (the resolv
 
 Defaults are the paper's values taken literally (N = 15, sigma_g = sigma_r = sqrt(5),
 sigma_d = 0.1 px, omega = 3, k = 70) with our assumptions documented in
-``torchmocap/cuestudy.py`` (unit noise 1 px, 5-tap spreading kernel with sigma 1 px, weighted
-mean estimate). "Reached the goal" = |estimate - goal| < --tol px for --hold consecutive
+``torchmocap/evaluation/cue_study.py`` (unit noise 1 px, 5-tap spreading kernel with sigma 1
+px, weighted mean estimate). "Reached the goal" = |estimate - goal| < --tol px for --hold consecutive
 iterations; iterations needed = the first iteration of that run, 100 = not found within 100.
 The starting point is x0 = goal - dx0 (the model lies left of the square), as in the paper's
 Fig. 6 description (the model's right edge matches the square's left edge).

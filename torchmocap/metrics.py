@@ -1,4 +1,4 @@
-"""Accuracy measures of a tracked sequence against ground truth (DESIGN.md §7).
+"""Accuracy measures of a tracked sequence against ground truth (definitions: docs/formats.md §4.3).
 
 All functions take numpy arrays: estimates and truth key points ``[T, K, 3]`` in mm (left
 camera frame), NaN rows for frames without an estimate.

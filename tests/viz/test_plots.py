@@ -7,10 +7,12 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from torchmocap.outputs.export import load_run, main
-from torchmocap.viz.plots import animate_skeleton, bones_for, plot_dofs
+from torchmocap.export import main
+from torchmocap.outputs import load_run
+from torchmocap.viz.bones import bones_for
+from torchmocap.viz.plots import animate_skeleton, plot_dofs
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "outputs"))
 from test_export import T, make_run  # noqa: E402
 
 

@@ -5,10 +5,10 @@ x axis matters, so the observation is one image row.
 
 Conventions (written once, used everywhere below):
 
-- Pixels: pixel ``i`` of the row has its centre at the coordinate ``x = i`` (DESIGN.md, pixel
-  centres at integers). The row is ``width`` pixels long. Values between pixel centres are read
-  by linear interpolation, so every likelihood is a continuous function of the real-valued
-  configuration ``x``.
+- Pixels: pixel ``i`` of the row has its centre at the coordinate ``x = i`` (pixel centres at
+  integers, docs/conventions.md §3). The row is ``width`` pixels long. Values between pixel
+  centres are read by linear interpolation, so every likelihood is a continuous function of the
+  real-valued configuration ``x``.
 - Observation: the square's midpoint is ``goal``; the foreground row is 1 at the pixels with
   ``|i - goal| <= k / 2`` (``k + 1`` pixels for an integer ``goal`` and an even ``k``) and 0
   elsewhere. The gradient of the binary foreground marks its two boundary pixels

@@ -1,11 +1,13 @@
-"""Run outputs (DESIGN.md §5), written frame by frame so nothing computed is lost."""
+"""The run writer: a run folder's outputs (docs/formats.md §4), written frame by frame so
+nothing computed is lost; :mod:`torchmocap.outputs.reader` reads them back."""
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
+
+from torchmocap.outputs.tables import json_safe
 
 __all__ = ["RunWriter"]
 
@@ -40,15 +42,8 @@ class RunWriter:
         self._joints_f.flush()
 
     def write_summary(self, summary: dict) -> None:
-        def clean(v):
-            if isinstance(v, float) and not math.isfinite(v):
-                return None
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, (list, tuple)):
-                return [clean(x) for x in v]
-            return v
-        (self.out / "summary.json").write_text(json.dumps(clean(summary), indent=2))
+        """Write ``summary.json`` (non-finite numbers as null)."""
+        (self.out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))
 
     def close(self) -> None:
         self._poses_f.close()

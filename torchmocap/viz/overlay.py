@@ -8,11 +8,10 @@ import cv2
 import numpy as np
 import torch
 
-__all__ = ["draw_overlay", "OverlayWriter", "BONES"]
+from torchmocap.viz.bones import UPPER_BODY_BONES, bones_for
 
-BONES = (("pelvis", "neck"), ("neck", "head"), ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"),
-         ("left_elbow", "left_wrist"), ("left_wrist", "left_hand"), ("neck", "right_shoulder"),
-         ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"), ("right_wrist", "right_hand"))
+__all__ = ["draw_overlay", "OverlayWriter"]
+
 BLOB_LABELS = ("head", "L hand", "R hand")
 LEFT_COLOUR, RIGHT_COLOUR, EDGE_COLOUR = (255, 80, 80), (80, 255, 80), (255, 255, 0)  # RGB
 
@@ -33,13 +32,15 @@ def draw_overlay(left: np.ndarray, right: np.ndarray, model, sampler, rig, q: to
     uv_edges = edges.uv[0].cpu().numpy()
     valid = edges.valid[0].cpu().numpy()
     names = model.keypoint_names
+    bones = bones_for(names, UPPER_BODY_BONES)
     views = []
     for c, img in enumerate((left, right)):
         canvas = np.ascontiguousarray(img.copy())
         for u, v in uv_edges[c][valid[c]]:
             cv2.circle(canvas, (int(round(u)), int(round(v))), 0, EDGE_COLOUR, -1)
-        for a, b in BONES:
-            pa, pb = uv_kp[names.index(a), c], uv_kp[names.index(b), c]
+        for ia, ib in bones:
+            a, b = names[ia], names[ib]
+            pa, pb = uv_kp[ia, c], uv_kp[ib, c]
             colour = LEFT_COLOUR if a.startswith("left") or b.startswith("left") else (
                 RIGHT_COLOUR if a.startswith("right") or b.startswith("right") else (255, 255, 255))
             cv2.line(canvas, tuple(int(x) for x in np.round(pa)), tuple(int(x) for x in np.round(pb)), colour, 1,

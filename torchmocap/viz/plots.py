@@ -12,8 +12,11 @@
 
 from __future__ import annotations
 
+import csv
+import tempfile
 from pathlib import Path
 
+import cv2
 import matplotlib
 
 matplotlib.use("Agg")  # noqa: E402  (no display; must precede pyplot)
@@ -21,7 +24,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
 
-__all__ = ["plot_dofs", "animate_skeleton", "skeleton_still", "write_plots", "bones_for", "Cv2Writer"]
+from torchmocap.outputs.errors import ExportError  # noqa: E402
+from torchmocap.outputs.reader import Run  # noqa: E402
+from torchmocap.viz.bones import bones_for  # noqa: E402
+
+__all__ = ["plot_dofs", "animate_skeleton", "skeleton_still", "write_plots", "Cv2Writer"]
 
 LEFT, RIGHT, MID, TRUTH = "#d62728", "#2ca02c", "#1f77b4", "#444444"
 
@@ -78,17 +85,6 @@ def plot_dofs(time_s: np.ndarray, q: np.ndarray, dof_names, path, truth_q: np.nd
     return path
 
 
-def bones_for(joint_names) -> list[tuple[int, int]]:
-    """Index pairs of the stick figure's bones among ``joint_names`` (upper and full body)."""
-    pairs = [("pelvis", "neck"), ("neck", "head"), ("neck", "left_shoulder"), ("left_shoulder", "left_elbow"),
-             ("left_elbow", "left_wrist"), ("left_wrist", "left_hand"), ("neck", "right_shoulder"),
-             ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"), ("right_wrist", "right_hand"),
-             ("pelvis", "left_hip"), ("left_hip", "left_knee"), ("left_knee", "left_ankle"),
-             ("pelvis", "right_hip"), ("right_hip", "right_knee"), ("right_knee", "right_ankle")]
-    idx = {n: i for i, n in enumerate(joint_names)}
-    return [(idx[a], idx[b]) for a, b in pairs if a in idx and b in idx]
-
-
 def _colour(names, a: int, b: int) -> str:
     n = names[a] + names[b]
     return LEFT if "left" in n else RIGHT if "right" in n else MID
@@ -138,14 +134,10 @@ class Cv2Writer(animation.AbstractMovieWriter):
     """A matplotlib movie writer that encodes MP4 with OpenCV (``mp4v``); no ffmpeg needed."""
 
     def setup(self, fig, outfile, dpi=None):
-        import cv2
-
         super().setup(fig, outfile, dpi)
         self._writer = None
-        self._cv2 = cv2
 
     def grab_frame(self, **savefig_kwargs):
-        cv2 = self._cv2
         self.fig.canvas.draw()
         rgba = np.asarray(self.fig.canvas.buffer_rgba())
         bgr = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGR)
@@ -163,10 +155,6 @@ class Cv2Writer(animation.AbstractMovieWriter):
 
     @classmethod
     def isAvailable(cls) -> bool:
-        import tempfile
-
-        import cv2
-
         with tempfile.TemporaryDirectory() as tmp:
             w = cv2.VideoWriter(str(Path(tmp) / "probe.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (16, 16))
             ok = w.isOpened()
@@ -243,14 +231,14 @@ def skeleton_still(joints_mm: np.ndarray, joint_names, path, frames=None, panel_
     return path
 
 
-def _truth_on_frames(seq, frames: np.ndarray, dof_names) -> np.ndarray | None:
-    """``[T, D]`` truth poses of SEQ on the run's frames (NaN where absent), or None."""
-    import csv
+def _truth_on_frames(seq, frames: np.ndarray, dof_names) -> np.ndarray:
+    """``[T, D]`` truth poses of SEQ on the run's frames (NaN where absent).
 
+    Raises:
+        ExportError: SEQ has no ``truth/poses.csv``.
+    """
     path = Path(seq) / "truth" / "poses.csv"
     if not path.is_file():
-        from torchmocap.outputs.export import ExportError
-
         raise ExportError(f"{path}: no truth poses (SEQ/truth/poses.csv)")
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -265,9 +253,15 @@ def _truth_on_frames(seq, frames: np.ndarray, dof_names) -> np.ndarray | None:
     return out
 
 
-def write_plots(run, folder, truth_seq=None, fps: float | None = None, step: int | None = None) -> list[Path]:
-    """DOF plot, stick-figure animation and still of a :class:`torchmocap.outputs.export.Run` into
-    ``folder``: ``dofs.png``, ``skeleton.mp4`` (or ``.gif``), ``skeleton.png``."""
+def write_plots(run: Run, folder, truth_seq=None, fps: float | None = None, step: int | None = None) -> list[Path]:
+    """DOF plot, stick-figure animation and still of a :class:`torchmocap.outputs.reader.Run` into
+    ``folder``: ``dofs.png``, ``skeleton.mp4`` (or ``.gif``), ``skeleton.png`` (the ``plots``
+    export, docs/formats.md §5.5). ``truth_seq``: a sequence folder whose
+    ``truth/poses.csv`` is drawn dashed.
+
+    Raises:
+        ExportError: ``truth_seq`` has no ``truth/poses.csv``.
+    """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     truth = _truth_on_frames(truth_seq, run.frames, run.dof_names) if truth_seq else None

@@ -2,15 +2,11 @@
 
 import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from torchmocap.evaluation.cue_study import (  # noqa: E402
+from torchmocap.evaluation.cue_study import (
     CueStudyConfig,
     condensation_1d,
     iterations_to_goal,

@@ -10,10 +10,10 @@ import torch
 
 from torchmocap.body import BodyModel, SubjectMeasurements, save_subject
 from torchmocap.config import BodyConfig, TrackConfig, save_config
-from torchmocap.outputs.export import (W_OUT_CAMERA, ExportError, bvh_joint_map, continuous_euler, euler_from_matrix,
-                               load_run, main, read_trc)
-from torchmocap.outputs.writer import RunWriter
-from torchmocap.synth.bvh import euler_to_matrix, load_bvh
+from torchmocap.export import main
+from torchmocap.geometry.rotations import continuous_euler, euler_from_matrix, euler_to_matrix
+from torchmocap.outputs import W_OUT_CAMERA, ExportError, RunWriter, bvh_joint_map, load_run, read_trc
+from torchmocap.synth.bvh import load_bvh
 
 T = 8
 

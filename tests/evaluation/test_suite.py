@@ -1,29 +1,23 @@
-"""``python -m torchmocap.evaluation.suite`` on a tiny suite of two scenes: files, tables, numbers."""
+"""``python -m torchmocap.evaluate`` on a tiny suite of two scenes: files, tables, numbers."""
 
 import csv
 import json
 
 import numpy as np
 import pytest
+from conftest import TINY_SCENES as SCENES, tiny_scene
 import torch
 import yaml
 
-from torchmocap.evaluation.suite import expand_sequences, load_run, main
+from torchmocap.evaluate import main
+from torchmocap.evaluation.jobs import expand_sequences
+from torchmocap.evaluation.report import load_estimates
 from torchmocap.sources import open_sequence
 from torchmocap.metrics import summarise
-from torchmocap.synth.scene import make_scene
 
-SCENES = {"wave": ("procedural:wave", "clean", 3), "turn": ("procedural:turn", "clean", 3)}
 PARTICLES, RUNS, FRAMES = 120, 2, 24
 
 
-def tiny_scene(tmp_path_factory, name):
-    """A 1 s, 160 x 120 scene, rendered once per test session (shared by the test modules)."""
-    out = tmp_path_factory.getbasetemp() / "tiny_scenes" / name
-    if not (out / "meta.yaml").is_file():
-        motion, level, seed = SCENES[name]
-        make_scene(motion, level, 1.0, seed, out, width=160, height=120)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +94,7 @@ def test_files_tables_and_numbers(runs, suite, mode):
     for rec, row in zip(results["runs"], rows):
         with open_sequence(suite / rec["sequence"]) as seq:
             names = list(seq.truth_joint_names)
-            est, q, dofs = load_run(out / "runs" / rec["sequence"] / f"run{rec['run']}", names, FRAMES)
+            est, q, dofs = load_estimates(out / "runs" / rec["sequence"] / f"run{rec['run']}", names, FRAMES)
             assert np.isfinite(est).all() and est.shape == (FRAMES, 11, 3) and rec["frames"] == FRAMES
             want = summarise(est, seq.truth_joints_mm[:FRAMES], names, q, seq.truth_poses[1][:FRAMES], dofs)
         for key in ("mpjpe_mm", "pck100", "frames_to_init", "lost_frames_after_init"):
