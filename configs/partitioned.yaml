@@ -62,28 +62,57 @@ filter:
   estimate: above_mean
   resampling: systematic
 tracker:
-  device: auto
   seed: 0
   reference_fps: 30.0
   noise_scale: 1.0
   init_frames: 20
   init_amplification: 2.0
   init_annealing_layers: 3
+  init_anchor: shirt
   init_position_sigma_mm: 120.0
+  init_pelvis_below_shirt: 0.18
+  init_pelvis_behind_shirt: 0.3
+  init_depth_range_mm:
+  - 1500.0
+  - 5000.0
+  init_view_fraction: 0.8
+  init_view_height_mm: 300.0
   init_yaw_sigma_rad: 0.6
+  init_lean_sigma_rad: 0.1
+  init_neck_fraction: 0.3
   lost_confidence: 0.2
   lost_frames: 15
-  blob_gate_mm: 400.0
+  confidence_blob_sigma_mm: 150.0
   adaptive_noise_mm: 0.0
   adaptive_noise_max: 3.0
   shoulder_pair_limit_rad: 0.0
   shoulder_pair_sigma_rad: 0.15
   hand_proposal_fraction: 0.4
+  hand_proposal_reach_margin_mm: 150.0
   upright_sigma_rad: 0.2
   learn_colors: true
-  skin_background: true
-  blobs_attached_to_shirt: true
   partitioned: true
+blob_search:
+  local_search: true
+  settle_frames: 5
+  area_factor:
+  - 4.0
+  - 2.5
+  - 2.5
+  gate_mm: 400.0
+  fallback_reach_margin_mm: 250.0
+  hand_face_gap_mm: 200.0
+  taken_distance_mm: 150.0
+  taken_pixels_px: 4.0
+  init_face_window_factor: 3.0
+  init_neck_below_shirt_top: 0.1
+  init_hand_reach_margin_mm: 150.0
+  skin_background: true
+  keep_out_radii: 2.5
+  attached_to_shirt: true
+  attached_radii: 2.5
+compute:
+  device: auto
   chunk_particles: 500
   fast_chunk_points: 1100000
   compile: false

@@ -16,7 +16,7 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   Eq. 10 by default) plus the upright prior;
 - one filter step: resample, propagate, the hand-blob proposal (when configured), FK, projection,
   likelihood, estimate (with
-  ``tracker.compile``, as fast.yaml sets, the FK and edge points compiled: the first call's
+  ``compute.compile``, as fast.yaml sets, the FK and edge points compiled: the first call's
   time, compile included, is printed); and the same step
   through the reference path (``cue_inputs`` + ``Likelihood``: ``[N, L, 4, 4]`` poses,
   ``[N, C, P, 2]`` pixels, boolean masks) that the fast path is tested against;
@@ -24,7 +24,7 @@ Stages (each timed on its own, on one real rendered frame: ``procedural:wave``, 
   paper's 66 ms = 14 + 23 + 29 ms (image line, FK + projection, likelihood) at N = 1000.
 
 With the tracker's fast path (the paper preset: Eq. 6 + Eq. 9, fused FK) the FK, FK + proj
-and likelihood stages are its own, run in its chunks (``Tracker.fast_chunk``): FK
+and likelihood stages are its own, run in its chunks (``LikelihoodFactory.fast_chunk``): FK
 particle last, edge points as ``grid_sample``'s grid (``body.EdgeGrid``), map and validity
 reads (``cues.edge_grid``).
 
@@ -108,7 +108,8 @@ def particles_near_truth(tracker: Tracker, seq, frame_index: int, n: int, gen: t
         sigma = tracker.filter.sigma.cpu()
         q = q0 + sigma * torch.randn(n, m.D, generator=gen)
         return m.clamp(q.to(tracker.device))
-    return tracker.initial_particles(tracker.blob_detector(tracker.image_line(_pair_tensor(seq, frame_index, tracker)).skin.cpu()))
+    blobs = tracker.blob_search.detector(tracker.image_line(_pair_tensor(seq, frame_index, tracker)).skin.cpu())
+    return tracker.initialiser(blobs, None, gen)
 
 
 def _pair_tensor(seq, i, tracker):
@@ -124,17 +125,16 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
     cv2.setNumThreads(threads)
     cuda = device == "cuda"
     reps = args.repeats if n < 10000 else max(5, args.repeats // 2)
-    cfg = replace_path(replace_path(cfg, "filter.particles", n), "tracker.device", device)
+    cfg = replace_path(replace_path(cfg, "filter.particles", n), "compute.device", device)
     tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
-    if cfg.tracker.learn_colors:  # the intervals the tracker would use on this sequence
-        tracker._learn_colors(frame.left)
+    tracker.learn_colors_once(frame.left)  # the intervals the tracker would use on this sequence
     imaging = tracker.image_line.config
     pair_np = np.stack((frame.left, frame.right))  # [2, H, W, 3] uint8 RGB
     line_k, line_cv = ImageLine(imaging, backend="kornia"), ImageLine(imaging, backend="opencv")
     dev = tracker.device
     out: dict = {"device": device, "threads": threads, "particles": n, "fk": cfg.body.fk,
                  "likelihood": cfg.cues.likelihood, "backend": imaging.backend,
-                 "compiled": bool(cfg.tracker.compile and tracker.use_fast_path)}
+                 "compiled": bool(cfg.compute.compile and tracker.likelihood.use_fast_path)}
     with torch.inference_mode():
         out["line_kornia"] = timed(lambda: line_k(torch.from_numpy(pair_np).to(dev).permute(0, 3, 1, 2)),
                                    args.repeats, args.warmup, cuda)
@@ -143,23 +143,23 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
             if imaging.backend == "kornia" else tracker.image_line(pair_np)
         maps = type(maps)(*(m.to(dev) for m in (maps.gradient, maps.shirt, maps.skin)))
         skin = maps.skin.cpu()
-        out["blobs"] = timed(lambda: tracker.blob_detector(skin), args.repeats, args.warmup, False)
-        blobs = tracker.blob_detector(skin)
+        out["blobs"] = timed(lambda: tracker.blob_search.detector(skin), args.repeats, args.warmup, False)
+        blobs = tracker.blob_search.detector(skin)
         gen = torch.Generator().manual_seed(0)
         q = particles_near_truth(tracker, seq, frame.index, n, gen)
         model = tracker.model
         positions, present = blobs.positions_mm.to(dev), blobs.present.to(dev)
 
-        if tracker.use_fast_path:  # the tracker's own stages (Tracker.fast_stages), in its chunks
-            q_chunks = split_particles(q, tracker.fast_chunk())
-            project, read, score = tracker.fast_stages(maps.gradient, positions, present)
+        if tracker.likelihood.use_fast_path:  # the tracker's own stages (LikelihoodFactory.fast_stages), in its chunks
+            q_chunks = split_particles(q, tracker.likelihood.fast_chunk())
+            project, read, score = tracker.likelihood.fast_stages(maps.gradient, positions, present)
 
-            first = time.perf_counter()  # with tracker.compile: the first call compiles
+            first = time.perf_counter()  # with compute.compile: the first call compiles
             project(q_chunks[0])
             out["first_call_s"] = time.perf_counter() - first
 
             def fk_only():
-                return [tracker.frames_fn(qc) for qc in q_chunks]
+                return [tracker.likelihood.frames_fn(qc) for qc in q_chunks]
 
             def fk_proj():  # FK, face and hand points, edge points as grid_sample's grids
                 return [project(qc) for qc in q_chunks]
@@ -176,12 +176,12 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
                 return model.link_poses(q)
 
             def fk_proj():  # FK, face and hand points, silhouette edge points (reference path)
-                return tracker.cue_inputs(q, tracker.sampler, maps, positions, present)
+                return tracker.likelihood.cue_inputs(q, tracker.sampler, maps, positions, present)
 
             inputs = fk_proj()
 
             def likelihood():
-                return tracker.likelihood(inputs) + tracker.log_prior(q)
+                return tracker.likelihood.likelihood(inputs) + tracker.likelihood.log_prior(q)
 
             def map_reads():
                 return sample_map(maps.gradient, inputs.edge_uv)
@@ -190,17 +190,17 @@ def bench_config(args, cfg, seq, frame, device: str, threads: int, n: int) -> di
         out["fk_proj"] = timed(fk_proj, reps, args.warmup, cuda)
         out["likelihood"] = timed(likelihood, reps, args.warmup, cuda)
         out["map_reads"] = timed(map_reads, reps, args.warmup, cuda)
-        fn = tracker.make_log_likelihood(maps, blobs)
+        fn = tracker.likelihood.make(maps, blobs)
         log_w = fn(q)
         step_gen = torch.Generator(device=dev).manual_seed(0)
         # the tracker's hand-blob proposal (tracker.hand_proposal_fraction), as in Tracker.step
         propose = None if tracker.hand_proposal is None else tracker.hand_proposal.for_blobs(blobs, step_gen)
         out["filter_step"] = timed(lambda: tracker.filter.step(q, log_w, fn, step_gen, propose=propose), reps,
                                    args.warmup, cuda)
-        fast = tracker.use_fast_path
-        tracker.use_fast_path = False  # the reference path (cue_inputs + Likelihood), same frame
-        fn_ref = tracker.make_log_likelihood(maps, blobs)
-        tracker.use_fast_path = fast
+        fast = tracker.likelihood.use_fast_path
+        tracker.likelihood.use_fast_path = False  # the reference path (cue_inputs + Likelihood), same frame
+        fn_ref = tracker.likelihood.make(maps, blobs)
+        tracker.likelihood.use_fast_path = fast
         out["filter_step_reference"] = timed(lambda: tracker.filter.step(q, log_w, fn_ref, step_gen, propose=propose),
                                              reps, args.warmup, cuda)
     C, P = len(seq.rig.cameras), tracker.sampler.num_points
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seq", default=None, help="sequence folder (default: render procedural:wave cluttered)")
     ap.add_argument("--frame", type=int, default=15, help="frame index to time on")
-    ap.add_argument("--config", default=None, help="YAML preset (default: configs/paper.yaml settings)")
+    ap.add_argument("--config", default=None, help="YAML preset (default: configs/paper_plus.yaml, the defaults)")
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--devices", nargs="+", default=None, help="cpu and/or cuda (default: cpu, and cuda when available)")

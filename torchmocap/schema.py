@@ -14,7 +14,7 @@ import math
 import types
 import typing
 
-__all__ = ["ConfigError", "choice", "positive", "dataclass_from_dict", "dataclass_to_dict"]
+__all__ = ["ConfigError", "choice", "non_negative", "positive", "dataclass_from_dict", "dataclass_to_dict"]
 
 
 class ConfigError(ValueError):
@@ -24,6 +24,11 @@ class ConfigError(ValueError):
 def choice(key: str, value, allowed) -> None:
     if value not in allowed:
         raise ConfigError(f"'{key}' must be one of {', '.join(map(str, allowed))}, got {value!r}")
+
+
+def non_negative(key: str, value) -> None:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0):
+        raise ConfigError(f"'{key}' must be a number >= 0, got {value!r}")
 
 
 def positive(key: str, value) -> None:

@@ -19,24 +19,14 @@ import math
 
 import torch
 
+from torchmocap.geometry.rotations import axis_rotation
+
 __all__ = ["shoulder_rotation", "shoulder_angles", "minimal_rotation", "hand_in_shoulder_frame", "arm_to_point"]
-
-
-def _rot(axis: int, angle: torch.Tensor) -> torch.Tensor:
-    """``[..., 3, 3]`` rotation by ``angle [...]`` (rad) about coordinate axis 0, 1 or 2."""
-    c, s = torch.cos(angle), torch.sin(angle)
-    o, z = torch.ones_like(angle), torch.zeros_like(angle)
-    rows = {
-        0: ((o, z, z), (z, c, -s), (z, s, c)),
-        1: ((c, z, s), (z, o, z), (-s, z, c)),
-        2: ((c, -s, z), (s, c, z), (z, z, o)),
-    }[axis]
-    return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
 def shoulder_rotation(flex: torch.Tensor, abd: torch.Tensor, rot: torch.Tensor, sign: torch.Tensor) -> torch.Tensor:
     """``[..., 3, 3]`` R_torso_upperarm = Ry(-flex) Rx(sign abd) Rz(sign rot)."""
-    return _rot(1, -flex) @ _rot(0, sign * abd) @ _rot(2, sign * rot)
+    return axis_rotation(1, -flex) @ axis_rotation(0, sign * abd) @ axis_rotation(2, sign * rot)
 
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:

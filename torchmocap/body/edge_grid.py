@@ -1,6 +1,6 @@
 """The silhouette edge points of ``SilhouetteEdges``, emitted straight as ``grid_sample``'s grid.
 
-The likelihood's fast path (``Tracker.make_log_likelihood``, paper preset) needs the edge points
+The likelihood's fast path (``tracking.LikelihoodFactory.make``, default preset) needs the edge points
 only to read the spread gradient map. ``EdgeGrid`` computes the same points as
 ``SilhouetteEdges.forward`` (same cones, same knots, same interpolation weights), but
 

@@ -1,10 +1,10 @@
-"""Silhouette edges of the body's cone primitives in each camera (DESIGN.md §4).
+"""Silhouette edges of the body's cone primitives in each camera (docs/conventions.md).
 
 For an elliptic truncated cone from A to B with cross-section axes e1 (lateral) and e2 (depth)
 and radii (r1, r2), the contour generator seen from camera centre O is where the surface
 normal is perpendicular to the view vector w = O - M (M the axis midpoint). On the ellipse
 p(t) = r1 cos t e1 + r2 sin t e2 the normal is ∝ (cos t / r1) e1 + (sin t / r2) e2, so
-(cos t, sin t) ∝ ±(w·e2 / r2, -w·e1 / r1). For round cones this is DESIGN's
+(cos t, sin t) ∝ ±(w·e2 / r2, -w·e1 / r1). For round cones this is the
 n = normalise((B - A) x (M - O)). The two contour lines A ± offset_A -> B ± offset_B, and for
 a part with a cap (``Primitive.caps``: a garment boundary across an end, the shirt's hem) the
 outer arc of that end's rim, as two lines A + offset_A -> R_A -> A - offset_A through the rim

@@ -1,7 +1,7 @@
 """Batched forward kinematics: a fused FK built from a pytorch-kinematics chain.
 
 pytorch-kinematics is the source of truth for the chain (parsing, topology, joint data); its
-``forward_kinematics_tensor`` spends its time in many tiny 4x4 products (DESIGN.md §4, §8). The
+``forward_kinematics_tensor`` spends its time in many tiny 4x4 products. The
 fused FK here walks the same frames level by level (a Python loop over tree depth only), folds
 fixed joints into constant offsets, and rotates with Rodrigues' formula written as
 ``R_offset (I + sin q [a]x + (1 - cos q) [a]x^2)`` with the three matrices precomputed. It
@@ -15,6 +15,8 @@ from __future__ import annotations
 import pytorch_kinematics as pk
 import torch
 
+from torchmocap.geometry.rotations import skew
+
 __all__ = ["FusedFK", "reference_fk", "rotate_particles_last"]
 
 
@@ -24,11 +26,6 @@ def rotate_particles_last(R: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     R = R[:, None]  # [P, 1, 3, 3, N]
     v = v[:, :, None, :, None]  # [P, V, 1, 3, 1]
     return R[:, :, :, 0] * v[:, :, :, 0] + R[:, :, :, 1] * v[:, :, :, 1] + R[:, :, :, 2] * v[:, :, :, 2]
-
-
-def _skew(a: torch.Tensor) -> torch.Tensor:
-    x, y, z = a.tolist()
-    return torch.tensor([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]], dtype=a.dtype)
 
 
 class FusedFK(torch.nn.Module):
@@ -87,8 +84,8 @@ class FusedFK(torch.nn.Module):
             assert idx == list(range(idx[0], idx[-1] + 1))
 
         A = torch.stack([f[2][:3, :3] for f in frames])
-        B = torch.stack([f[2][:3, :3] @ _skew(f[4]) for f in frames])
-        C = torch.stack([f[2][:3, :3] @ _skew(f[4]) @ _skew(f[4]) for f in frames])
+        B = torch.stack([f[2][:3, :3] @ skew(f[4]) for f in frames])
+        C = torch.stack([f[2][:3, :3] @ skew(f[4]) @ skew(f[4]) for f in frames])
         t = torch.stack([f[2][:3, 3] for f in frames])
         slide = torch.stack([f[2][:3, :3] @ f[4] for f in frames])  # prismatic direction
         revolute = torch.tensor([f[5] for f in frames])

@@ -18,7 +18,7 @@ __all__ = ["BodyPose", "BodyModel", "JOINT_NAMES"]
 
 JOINT_NAMES = ("pelvis", "neck", "head", "left_shoulder", "left_elbow", "left_wrist", "left_hand",
                "right_shoulder", "right_elbow", "right_wrist", "right_hand")
-"""The 11 key points of every output and of the ground truth (DESIGN.md §5)."""
+"""The 11 key points of every output and of the ground truth (docs/formats.md)."""
 
 BLOB_JOINTS = ("head", "left_hand", "right_hand")
 """Key points observed as skin-colour blobs (the distance cue's f_i(s))."""

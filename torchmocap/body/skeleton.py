@@ -220,7 +220,8 @@ _BLOB_POINTS = (
     # The centroid of a skin region in each image is about the projection of the centre of the
     # skin-covered cap (the head's contour passes near its centre plane), so the triangulated
     # face sits only a little in front of the head centre, and below it (hair covers the top).
-    Keypoint("face", "head", lambda s: (0.15 * s.head_radius, 0.0, s.neck_to_head - 0.3 * s.head_radius)),
+    Keypoint("face", "head", lambda s: (s.face_forward_ratio * s.head_radius, 0.0,
+                                      s.neck_to_head - s.face_drop_ratio * s.head_radius)),
     Keypoint("left_hand", "left_forearm", lambda s: (0.0, 0.0, -s.forearm_length - s.hand_length)),
     Keypoint("right_hand", "right_forearm", lambda s: (0.0, 0.0, -s.forearm_length - s.hand_length)),
 )

@@ -1,4 +1,4 @@
-"""Subject measurements (``subject.yaml``, DESIGN.md §5), all in millimetres."""
+"""Subject measurements (``subject.yaml``, ``docs/formats.md``), in millimetres but for a few ratios."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ class SubjectError(ValueError):
     """``subject.yaml`` is unreadable, has an unknown key or an impossible value."""
 
 
-RATIOS = ("hem_width_ratio",)
+RATIOS = ("hem_width_ratio", "face_forward_ratio", "face_drop_ratio", "face_radius_ratio")
 """The measurements that are ratios, not lengths in mm."""
 
 
@@ -50,6 +50,14 @@ class SubjectMeasurements:
     upper_arm_radius: float = 50.0
     forearm_radius: float = 40.0
     hand_radius: float = 45.0
+    face_forward_ratio: float = 0.15
+    """How far the face (the head's skin blob) sits in front of the head centre, in head radii:
+    hair covers the top and back of the head, so the skin blob's centroid is not the centre."""
+    face_drop_ratio: float = 0.3
+    """How far the face sits below the head centre, in head radii."""
+    face_radius_ratio: float = 0.8
+    """Radius of the face's skin region over ``head_radius`` (the blob search's window and area
+    scale)."""
     hip_width: float = 200.0
     """Distance between the hip joint centres (full-body model)."""
     thigh_length: float = 430.0

@@ -1,6 +1,6 @@
 """Distance cues: Eq. 5 (plain) and Eq. 9 (3-D head and hands, missing blobs allowed).
 
-Positions are in millimetres in the left camera frame (DESIGN.md §3). The model points
+Positions are in millimetres in the left camera frame (docs/conventions.md). The model points
 f_i(s) come from the forward kinematics (head, left hand, right hand); the blob positions c_i
 from skin-colour segmentation and stereo triangulation, with a ``present`` flag per blob
 instead of the paper's "c_i = 0 means missing" (a real point may be 0, a flag is unambiguous).

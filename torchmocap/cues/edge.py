@@ -1,6 +1,6 @@
 """Edge cues: reading image maps at projected model points, and Eq. 1, 2 and 6 of the paper.
 
-Conventions (DESIGN.md §3):
+Conventions (docs/conventions.md):
 - Pixel (u, v) = (column, row) with pixel centres at integer coordinates. ``grid_sample`` is
   called with ``align_corners=False``, so pixel u maps to the normalised coordinate
   (2u + 1) / W - 1 (and v to (2v + 1) / H - 1).
@@ -136,8 +136,8 @@ def pixels_to_grid(uv: torch.Tensor, height: int, width: int) -> torch.Tensor:
 def sample_grid(maps: torch.Tensor, grid: torch.Tensor, mode: str = "bilinear") -> torch.Tensor:
     """Read maps at points given in normalised coordinates (see ``pixels_to_grid``).
 
-    For callers that fold the pixel normalisation into the projection (DESIGN.md §8), which
-    saves one pass over the points.
+    For callers that fold the pixel normalisation into the projection matrix, which saves one
+    pass over the points.
 
     Args:
         maps: ``[C, 1, H, W]``, one map per camera, or ``[S, C, 1, H, W]``, one set per

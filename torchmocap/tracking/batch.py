@@ -1,19 +1,20 @@
 """Batched tracking: S sequences (or S seeds of one sequence) in one particle filter, ``q[S, N, D]``.
 
-``BatchTracker(trackers)`` drives S :class:`~torchmocap.tracking.tracker.Tracker` objects in lock step.
-Each keeps its own host-side state (last blobs, last estimate, initialisation and loss
-bookkeeping, its generator for the initial particles); the particle work of a frame is one
-batched call over all S * N particles:
+``BatchTracker(trackers)`` drives S :class:`~torchmocap.tracking.tracker.Tracker` objects in lock step,
+through the same per-sequence phases as ``Tracker.step`` (``perceive``, ``start_if_needed``,
+``filter_step``, ``conclude``). Each keeps its own ``TrackState`` (particles, last blobs, last
+estimate, initialisation and loss bookkeeping) and its generator for the initial particles;
+the particle work of a frame is one batched call over all S * N particles:
 
 - imaging: the S stereo pairs go through the image line as one batch ``[S * 2, 3, H, W]``;
 - filter: resampling and propagation on ``[S, N, D]`` (the filters are row-wise already), FK and
   silhouette edges on the flattened ``[S * N, D]``, the cues read the per-sequence maps
   ``[S, C, 1, H, W]`` through ``cues.sample_map``'s grouped form (block s of the S * N rows
   reads map set s) and the per-particle rows of the blobs. The likelihood is the lead tracker's
-  own ``make_log_likelihood``, unchanged: it only ever sees ``q[S * n, D]`` (n = N, or a chunk
-  of N when S * N exceeds ``chunk_particles``).
+  own ``likelihood.make``, unchanged: it only ever sees ``q[S * n, D]`` (n = N, or a chunk of N
+  when S * N exceeds ``chunk_particles``).
 
-Only blob detection, gating, scoring and the bookkeeping loop over S (host work per sequence).
+Only blob search, scoring and the bookkeeping loop over S (host work per sequence).
 
 Batching constraints. The body model bakes the subject's measurements into the FK constants and
 the number of edge points per part, and the edge sampler bakes in the calibration, so the S
@@ -39,11 +40,11 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from torchmocap.schema import ConfigError
+from torchmocap.blobs import BlobObservation
 from torchmocap.filters import StepResult
-from torchmocap.blobs import BlobObservation, find_shirt
-from torchmocap.imaging.line import ImageMaps
-from torchmocap.tracking.tracker import FrameResult, Tracker
+from torchmocap.imaging import ImageMaps
+from torchmocap.schema import ConfigError
+from torchmocap.tracking.tracker import STAGES, FrameResult, Tracker
 
 __all__ = ["BatchTracker", "batch_key"]
 
@@ -74,9 +75,9 @@ class BatchTracker:
             sequence or per seed, built with the configuration's ``tracker.seed`` set per run).
         chunk_particles: most particles (of all rows together) per likelihood call. Larger
             batches are evaluated in chunks along N, every chunk covering all rows: fresh
-            allocations above ~32 MB page-fault on every call on these machines (DESIGN.md §8),
-            and one call on 6 x 500 particles (~45 MB of edge points) ran 1.3-1.7x slower than
-            6 calls on 500 or 5 calls on 6 x 100.
+            allocations above ~32 MB page-fault on every call on these machines, and one call
+            on 6 x 500 particles (~45 MB of edge points) ran 1.3-1.7x slower than 6 calls on
+            500 or 5 calls on 6 x 100.
 
     ``step(pairs, index)`` takes one frame of every sequence and returns S results.
 
@@ -99,7 +100,7 @@ class BatchTracker:
             raise ConfigError("BatchTracker: the trackers differ in configuration, subject, calibration or fps "
                               "(only tracker.seed may differ); group them with batch_key()")
         lead = self.trackers[0]
-        if lead.partitions is not None:
+        if lead.likelihood.partitions is not None:
             raise ConfigError("BatchTracker does not batch partitioned sampling (tracker.partitioned); "
                               "evaluate such configurations serially")
         self.lead = lead
@@ -116,31 +117,26 @@ class BatchTracker:
 
     # ------------------------------------------------------------------ helpers
     def _sync_rows(self, rows: list[int]) -> None:
-        """Point each row's tracker at its slice of the batch state (``Tracker.q [N, D]``,
-        ``Tracker.log_w [N]``), so that its own methods and checks see the state they expect."""
+        """Point each row's track state at its slice of the batch state (``q [N, D]``,
+        ``log_w [N]``), so that the per-sequence phases see the state they expect."""
         for s in rows:
-            trk = self.trackers[s]
-            trk.q, trk.log_w = self.q[s], self.log_w[s]
+            state = self.trackers[s].state
+            state.q, state.log_w = self.q[s], self.log_w[s]
 
     def _image_maps(self, rows: list[int], pairs: Sequence[Pair | None]) -> ImageMaps:
         """The image line of every active row: rows whose trackers' image lines agree (colour
         intervals, backend) go through it as one batch ``[G * C, 3, H, W]``. Returns maps
         ``[A, C, 1, H, W]`` in the order of ``rows``."""
-        cfg = self.lead.config
         groups: dict = {}
         for a, s in enumerate(rows):
             trk = self.trackers[s]
-            if cfg.tracker.learn_colors and not trk.colors_learned:  # as Tracker.step, on the first frame
-                trk._learn_colors(pairs[s][0])
+            trk.learn_colors_once(pairs[s][0])  # as Tracker.step, on the first frame
             groups.setdefault((trk.image_line.backend, trk.image_line.config), []).append(a)
         parts: list = [None] * len(rows)
         for members in groups.values():
-            line = self.trackers[rows[members[0]]].image_line
+            trk = self.trackers[rows[members[0]]]
             images = np.stack([img for a in members for img in pairs[rows[a]]])  # [G * C, H, W, 3] uint8 RGB
-            if line.backend == "opencv":
-                flat = line(images)
-            else:  # the pairs as one batch on the tracker's device
-                flat = line(torch.from_numpy(images).to(self.device).permute(0, 3, 1, 2))
+            flat = trk.image_maps(images)
             G = len(members)
             C = flat.gradient.shape[0] // G
             split = [m.to(self.device).reshape(G, C, *m.shape[1:]) for m in (flat.gradient, flat.shirt, flat.skin)]
@@ -150,14 +146,6 @@ class BatchTracker:
             return ImageMaps(*split)
         return ImageMaps(*(torch.stack([p[k] for p in parts]) for k in range(3)))
 
-    def _missing_result(self, s: int, index: int, time_s: float) -> FrameResult:
-        """A frame that could not be read: keep the last estimate (as ``Tracker.step``)."""
-        trk = self.trackers[s]
-        q = trk.last_estimate if trk.last_estimate is not None else trk.model.rest_pose.cpu()
-        kp = trk.model.keypoints(q[None].to(self.device))[0].cpu()
-        return FrameResult(index, time_s, q.clone(), kp, 0.0, 0.0, float("nan"), "missing",
-                           BlobObservation.missing(), {})
-
     def _filter_rows(self, rows: list[int], searching: bool, maps: ImageMaps, blobs: list[BlobObservation]) -> StepResult:
         """One batched filter step of ``rows`` (all in the same phase); maps ``[G, C, 1, H, W]``
         and blobs in the order of ``rows``."""
@@ -166,7 +154,7 @@ class BatchTracker:
         whole = G == self.S
         index = None if whole else torch.tensor(rows, device=self.device)
         q = self.q if whole else self.q[index]
-        fresh = [self.trackers[s].log_w is None for s in rows]  # just (re-)initialised
+        fresh = [self.trackers[s].state.log_w is None for s in rows]  # just (re-)initialised
         if all(fresh):
             log_w = None
         else:
@@ -187,7 +175,7 @@ class BatchTracker:
                 rows_blobs = BlobObservation(pos[:, None].expand(G, n, 3, 3).reshape(G * n, 3, 3),
                                              present[:, None].expand(G, n, 3).reshape(G * n, 3),
                                              torch.zeros(0), torch.zeros(0))
-                fns[n] = lead.make_log_likelihood(maps, rows_blobs, chunked=False)  # chunked per row here
+                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False)  # chunked per row here
             return fns[n]
 
         step = max(1, self.chunk_particles // G)
@@ -203,16 +191,11 @@ class BatchTracker:
         if lead.hand_proposal is not None:  # each row's arms toward its own hand blobs
             rows_blobs = BlobObservation(pos, present, torch.zeros(0), torch.zeros(0))
             propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
-        if searching:
-            amp = lead.config.tracker.init_amplification
-            result = lead.init_filter.step(q, log_w, log_likelihood, self.generator, amplification=amp,
-                                           propose=propose)
-        else:
-            amp = None
-            if lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its own blobs
-                amp = torch.stack([torch.as_tensor(self.trackers[s]._adaptive_amplification(b), dtype=q.dtype,
-                                                   device=self.device).expand(D) for s, b in zip(rows, blobs)])[:, None]
-            result = lead.filter.step(q, log_w, log_likelihood, self.generator, amplification=amp, propose=propose)
+        amp = None
+        if not searching and lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its blobs
+            amp = torch.stack([torch.as_tensor(self.trackers[s].adaptive_amplification(b), dtype=q.dtype,
+                                               device=self.device).expand(D) for s, b in zip(rows, blobs)])[:, None]
+        result = lead.filter_step(q, log_w, log_likelihood, propose, searching, amplification=amp)
         if whole:
             self.q, self.log_w = result.q, result.log_w
         else:
@@ -243,10 +226,10 @@ class BatchTracker:
             if pair is None:
                 continue
             if pair[0] is None or pair[1] is None:
-                out[s] = self._missing_result(s, index, time_s)
+                out[s] = self.trackers[s].missing_result(index, time_s)
             else:
                 rows.append(s)
-        timings = {k: 0.0 for k in ("imaging", "blobs", "filter", "estimate")}
+        timings = {k: 0.0 for k in STAGES}
         if not rows:
             self.timings_ms = timings
             return out
@@ -256,13 +239,10 @@ class BatchTracker:
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
 
-        t_init = cfg.tracker.init_frames
         frame_maps = [ImageMaps(maps.gradient[a], maps.shirt[a], maps.skin[a]) for a in range(A)]  # [C, 1, H, W]
         blobs, shirts = {}, {}
-        for a, s in enumerate(rows):  # as Tracker.step, per sequence
-            trk = self.trackers[s]
-            shirts[s] = find_shirt(frame_maps[a].shirt, trk.rig) if trk.q is None else None
-            blobs[s] = trk.find_blobs(frame_maps[a], shirts[s])
+        for a, s in enumerate(rows):  # the phases of Tracker.step, per sequence
+            blobs[s], shirts[s] = self.trackers[s].perceive(frame_maps[a])
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 
@@ -271,11 +251,11 @@ class BatchTracker:
             self.log_w = torch.zeros(self.S, self.N, device=self.device)
         for s in rows:
             trk = self.trackers[s]
-            if trk.q is None:  # (re-)initialise, as Tracker.step
-                self.q[s] = trk.initial_particles(blobs[s], shirts[s])
-                trk.q, trk.log_w = self.q[s], None
-                trk.frames_since_init = 0
-        searching = {s: self.trackers[s].frames_since_init < t_init for s in rows}
+            fresh = trk.start_if_needed(blobs[s], shirts[s])
+            if fresh is not None:  # (re-)initialised: the row's slice of the batch holds its cloud
+                self.q[s] = fresh
+                trk.state.q = self.q[s]
+        searching = {s: self.trackers[s].state.searching(cfg) for s in rows}
         estimates = {}
         for phase in (True, False):
             group = [s for s in rows if searching[s] == phase]
@@ -292,28 +272,9 @@ class BatchTracker:
         t3 = time.perf_counter()
         timings["filter"] = (t3 - t2) * 1e3
 
-        est = torch.stack([estimates[s] for s in rows]).detach()  # [A, D]
-        keypoints = lead.model.keypoints(est).cpu()
-        est_cpu = est.cpu()
-        done = []
-        for a, s in enumerate(rows):
-            trk = self.trackers[s]
-            confidence, edge_score, blob_error = trk.score(est[a], frame_maps[a], blobs[s])
-            # the bookkeeping of Tracker.step, per sequence
-            state = "init" if searching[s] else "tracking"
-            trk.frames_since_init += 1
-            if not searching[s] and confidence < cfg.tracker.lost_confidence:
-                trk.low_confidence_run += 1
-                if trk.low_confidence_run >= cfg.tracker.lost_frames:
-                    trk.q, trk.log_w = None, None  # re-initialise on the next frame
-                    trk.low_confidence_run = 0
-                    trk.reinitialisations += 1
-            else:
-                trk.low_confidence_run = 0
-            trk.last_estimate = est_cpu[a]
-            trk.last_blobs = blobs[s]
-            done.append((s, FrameResult(index, time_s, est_cpu[a], keypoints[a], confidence, edge_score,
-                                        blob_error, state, blobs[s])))
+        done = [(s, self.trackers[s].conclude(index, time_s, estimates[s].detach(), frame_maps[a], blobs[s],
+                                              searching[s], {}))
+                for a, s in enumerate(rows)]
         timings["estimate"] = (time.perf_counter() - t3) * 1e3
         self.timings_ms = timings
         share = {k: v / A for k, v in timings.items()}

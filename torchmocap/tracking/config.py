@@ -17,18 +17,16 @@ from torchmocap.body.config import BodyConfig
 from torchmocap.cues.config import CueConfig
 from torchmocap.filters.config import FilterConfig
 from torchmocap.imaging.config import ImagingConfig
-from torchmocap.schema import ConfigError, choice, dataclass_from_dict, dataclass_to_dict, positive
+from torchmocap.schema import ConfigError, choice, dataclass_from_dict, dataclass_to_dict, non_negative, positive
 
-__all__ = ["ConfigError", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
+__all__ = ["BlobSearchConfig", "ComputeConfig", "ConfigError", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
            "config_to_dict", "replace_path"]
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """How the tracker initialises itself, notices a lost track and recovers."""
+    """The tracking method around the filter: start-up, priors, proposals, loss detection."""
 
-    device: str = "auto"
-    """``cpu``, ``cuda`` or ``auto`` (cuda when available)."""
     seed: int = 0
     """Seed of the filter's random generator (runs are reproducible per seed)."""
     reference_fps: float = 30.0
@@ -37,21 +35,45 @@ class TrackerConfig:
     noise_scale: float = 1.0
     """Extra factor on every per-DOF noise sigma while tracking."""
     init_frames: int = 20
-    """Frames after a (re-)initialisation run with the wider search below."""
+    """Frames after a (re-)initialisation run with the wider search below (0: none, as the
+    paper)."""
     init_amplification: float = 2.0
     """Noise amplification during initialisation (the paper's omega, for the search phase)."""
     init_annealing_layers: int = 3
     """Annealing layers per frame during initialisation (1 = plain Condensation)."""
+    init_anchor: str = "shirt"
+    """Where the initial particles' root is drawn: ``shirt`` (around the pelvis implied by the
+    shirt region seen in both images, else as ``face``), ``face`` (around the pelvis implied by
+    the face blob, else as ``view``), ``view`` (anywhere in the field of view at
+    ``init_depth_range_mm``; the paper gives no first guess)."""
     init_position_sigma_mm: float = 120.0
-    """Spread of the initial root position around the one implied by the head blob."""
+    """Spread of the initial root position around the one implied by the shirt or face."""
+    init_pelvis_below_shirt: float = 0.18
+    """The pelvis implied by the shirt: this fraction of the torso length above the shirt
+    region's bottom (the hem hangs below the pelvis)."""
+    init_pelvis_behind_shirt: float = 0.3
+    """... and this fraction of the torso's depth radius behind the shirt's visible front."""
+    init_depth_range_mm: tuple[float, float] = (1500.0, 5000.0)
+    """Depths (mm) over which the ``view`` start spreads the root."""
+    init_view_fraction: float = 0.8
+    """The ``view`` start spreads the root over this fraction of the half field of view."""
+    init_view_height_mm: float = 300.0
+    """... shifted this far down (image v) from the optical axis (the pelvis is below the view's
+    centre when the whole upper body is in view)."""
     init_yaw_sigma_rad: float = 0.6
     """Spread of the initial body turn around facing the camera."""
+    init_lean_sigma_rad: float = 0.1
+    """Spread of the initial lean (pitch) and tilt (roll) around upright."""
+    init_neck_fraction: float = 0.3
+    """The initial neck angles are drawn over this fraction of their limits."""
     lost_confidence: float = 0.2
-    """A frame whose confidence is below this counts toward a loss."""
+    """A frame whose confidence is below this counts toward a loss (0: never lost)."""
     lost_frames: int = 15
     """Consecutive low-confidence frames after which the track is re-initialised."""
-    blob_gate_mm: float = 400.0
-    """A blob farther than this from the prediction of a confident track is treated as missing."""
+    confidence_blob_sigma_mm: float = 150.0
+    """The confidence of a frame is the mean spread-gradient value under the estimate's edges
+    times exp(-d^2 / 2 sigma^2), d the mean distance of the estimate's face and hands from the
+    blobs seen (mm)."""
     adaptive_noise_mm: float = 0.0
     """0: off. Otherwise an arm's motion noise is amplified, for the frame, by its hand blob's
     distance from the last estimate's hand over this (clamped to [1, ``adaptive_noise_max``]):
@@ -73,57 +95,39 @@ class TrackerConfig:
     shoulder-to-blob distance, the shoulder rotated least from the particle's own), chosen at
     random per arm, after the noise and before the weighing (``filters.step``'s ``propose``).
     Plain Gaussian noise cannot follow an arm that swings ~0.2 rad a frame in two joints at
-    once; the blob says where the hand went. Arms whose blob is missing, or more than 150 mm
-    beyond the particle's arm length, are left alone. Partitioned sampling uses it only in its start-up phase."""
+    once; the blob says where the hand went. Partitioned sampling uses it only in its start-up
+    phase."""
+    hand_proposal_reach_margin_mm: float = 150.0
+    """A hand blob up to this far beyond a particle's arm length still moves its arm (the
+    straight arm points at the blob); farther blobs move none."""
     upright_sigma_rad: float = 0.2
-    """Prior on the root's lean (pitch) and tilt (roll): a zero-mean Gaussian of this width.
-    The silhouette barely changes when the torso leans toward the camera, so without a prior the
-    lean drifts and takes the pelvis depth with it."""
+    """0: off. Otherwise a prior on the root's lean (pitch) and tilt (roll): a zero-mean
+    Gaussian of this width. The silhouette barely changes when the torso leans toward the
+    camera, so without a prior the lean drifts and takes the pelvis depth with it."""
     learn_colors: bool = True
-    """Learn the skin colour interval from the first frame (``torchmocap.imaging.colors``, with the shirt
+    """Learn the skin colour interval from the first frame (``imaging.colors``, with the shirt
     found by its configured colour) instead of using ``imaging.skin_hsi``: a generic skin
     interval also takes wood, beige walls and posters. Set False when ``imaging`` holds
-    intervals learned for the subject and camera (``python -m torchmocap.imaging.colors``)."""
-    skin_background: bool = True
-    """Learn skin-coloured background (wood, beige, posters) over time and remove it from the
-    skin mask before the blob search (``imaging.SkinBackground``); the paper has no such step."""
-    blobs_attached_to_shirt: bool = True
-    """Drop a face or hand blob whose centroid is not within ~2.5 of its radii of a shirt pixel
-    in both images (``imaging.attached_to_shirt``): hands end sleeves and the face sits on the
-    collar, skin-coloured balls and posters away from the person do not; the paper has no such
-    step."""
+    intervals learned for the subject and camera (``python -m torchmocap.colors``)."""
     partitioned: bool = False
     """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
     (weighed by the torso's edges and the face blob), then each arm (its edges and its hand
     blob). The likelihood is the same product of cues, split by body part; the paper runs plain
     Condensation (False)."""
-    chunk_particles: int = 500
-    """The reference likelihood path (``cue_inputs`` + ``Likelihood``) is evaluated this many
-    particles at a time (0 = all at once). Results are the same; the time is not: the per-point
-    buffers of 1000 particles x 2 cameras x ~930 edge points (15 MB each) spill out of the CPU
-    caches, 500 at a time run 1.3-1.6x faster (measured on this 2-core machine: N = 1000
-    46-55 -> 35-38 ms, N = 10000 676 -> 408 ms)."""
-    fast_chunk_points: int = 1_100_000
-    """The same for the fast path (``Tracker.use_fast_path``: Eq. 2/6 + Eq. 9), counted in
-    edge points (particles x cameras x points per camera): each call takes
-    ``fast_chunk_points // (cameras x points)`` particles (0 = all at once). ~1.1 M measured
-    best: fast.yaml (2 x 542 points) ran N = 10000 in 90 ms whole, 57 ms in chunks of 500,
-    49-52 ms of 1000, 59-72 ms of 1500-2000 particles; the paper preset (2 x 1060 points) 172 ms
-    in chunks of 1000 against 81-88 ms of 500 (2 threads, interleaved runs)."""
-
-    compile: bool = False
-    """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): the filter step
-    ran 25-30% faster (fast.yaml, 2 threads: N = 1000 5.7-7.5 -> 4.3-5.2 ms, N = 10000 51-56 ->
-    38-42 ms), after a compile of ~16 s on first use (~3 s from inductor's cache) for each
-    particle chunk shape. Needs a C++ compiler; without one the tracker warns and runs eagerly."""
 
     def __post_init__(self):
-        choice("tracker.device", self.device, ("auto", "cpu", "cuda"))
+        choice("tracker.init_anchor", self.init_anchor, ("shirt", "face", "view"))
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
-                    "init_yaw_sigma_rad", "blob_gate_mm", "upright_sigma_rad", "adaptive_noise_max",
-                    "shoulder_pair_sigma_rad"):
+                    "init_yaw_sigma_rad", "init_lean_sigma_rad", "init_view_fraction", "adaptive_noise_max",
+                    "shoulder_pair_sigma_rad", "confidence_blob_sigma_mm"):
             positive(f"tracker.{key}", getattr(self, key))
-        for key in ("init_frames", "init_annealing_layers", "lost_frames", "chunk_particles", "fast_chunk_points"):
+        for key in ("upright_sigma_rad", "hand_proposal_reach_margin_mm", "init_neck_fraction"):
+            non_negative(f"tracker.{key}", getattr(self, key))
+        lo, hi = self.init_depth_range_mm
+        if not 0 < lo < hi:
+            raise ValueError(f"'tracker.init_depth_range_mm' must be two depths 0 < near < far, got "
+                             f"{self.init_depth_range_mm!r}")
+        for key in ("init_frames", "init_annealing_layers", "lost_frames"):
             value = getattr(self, key)
             minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
@@ -135,8 +139,104 @@ class TrackerConfig:
 
 
 @dataclass(frozen=True)
+class BlobSearchConfig:
+    """Where the tracker looks for this frame's face and hand blobs (``tracking.blob_search``).
+
+    The paper finds, matches and labels the skin blobs over the whole image every frame
+    (``local_search: false``, ``skin_background: false``, ``attached_to_shirt: false``); the
+    rest is ours. Distances in mm, in the left camera frame.
+    """
+
+    local_search: bool = True
+    """Once the cloud has settled, search each blob near the last estimate's face and hand
+    (``blobs.local_blobs``), with the global search as a fallback for the rows missed there;
+    at (re-)initialisation, the face just above the shirt. False: the paper's global search and
+    labelling every frame."""
+    settle_frames: int = 5
+    """Frames after a (re-)initialisation before the local search starts (the cloud has not yet
+    settled on the person before)."""
+    area_factor: tuple[float, float, float] = (4.0, 2.5, 2.5)
+    """Largest area of a locally found face, left and right hand blob, in areas of its expected
+    disc (the face blob includes the neck)."""
+    gate_mm: float = 400.0
+    """The fallback gives the face row a blob only within this distance of its prediction."""
+    fallback_reach_margin_mm: float = 250.0
+    """The fallback gives a hand row a blob within arm's reach plus this of the estimate's
+    shoulder on its side: a fast swing drags the estimate's torso, and its shoulder, with it."""
+    hand_face_gap_mm: float = 200.0
+    """... and not within this distance of where the face should be."""
+    taken_distance_mm: float = 150.0
+    """No fallback row takes a blob within this distance of one the local search found ..."""
+    taken_pixels_px: float = 4.0
+    """... or within this many pixels of it in either image (the same region, matched to another
+    partner in the other image: elsewhere in depth)."""
+    init_face_window_factor: float = 3.0
+    """At (re-)initialisation the face is searched in a window this many of its projected radii
+    around the point just above the shirt's top."""
+    init_neck_below_shirt_top: float = 0.1
+    """... the neck taken this fraction of the torso length below the shirt region's top."""
+    init_hand_reach_margin_mm: float = 150.0
+    """At (re-)initialisation, the global search's hands are kept within arm's reach plus this of
+    the shoulders implied by the shirt."""
+    skin_background: bool = True
+    """Learn skin-coloured background (wood, beige, posters) over time and remove it from the
+    skin mask before the blob search (``blobs.SkinBackground``); the paper has no such step."""
+    keep_out_radii: float = 2.5
+    """The background learning leaves out discs of this many projected blob radii around the
+    last estimate's face and hands."""
+    attached_to_shirt: bool = True
+    """Drop a face or hand blob whose centroid is not within ``attached_radii`` of its radii of a
+    shirt pixel in both images (``blobs.attached_to_shirt``): hands end sleeves and the face sits
+    on the collar, skin-coloured balls and posters away from the person do not; the paper has no
+    such step."""
+    attached_radii: float = 2.5
+    """See ``attached_to_shirt``."""
+
+    def __post_init__(self):
+        for key in ("gate_mm", "fallback_reach_margin_mm", "hand_face_gap_mm", "taken_distance_mm",
+                    "taken_pixels_px", "init_face_window_factor", "keep_out_radii", "attached_radii"):
+            positive(f"blob_search.{key}", getattr(self, key))
+        for key in ("init_neck_below_shirt_top", "init_hand_reach_margin_mm"):
+            non_negative(f"blob_search.{key}", getattr(self, key))
+        for k, v in enumerate(self.area_factor):
+            positive(f"blob_search.area_factor[{k}]", v)
+        if isinstance(self.settle_frames, bool) or not isinstance(self.settle_frames, int) or self.settle_frames < 0:
+            raise ValueError(f"'blob_search.settle_frames' must be an integer >= 0, got {self.settle_frames!r}")
+
+
+@dataclass(frozen=True)
+class ComputeConfig:
+    """How the work is done: device, memory chunks, compilation. None of it changes the method;
+    results are equal up to float rounding."""
+
+    device: str = "auto"
+    """``cpu``, ``cuda`` or ``auto`` (cuda when available)."""
+    chunk_particles: int = 500
+    """The reference likelihood path (``cue_inputs`` + ``Likelihood``) is evaluated this many
+    particles at a time (0 = all at once): the per-point buffers of 1000 particles x 2 cameras x
+    ~930 edge points (15 MB each) spill out of the CPU caches; 500 at a time ran 1.3-1.6x faster
+    on a 2-core machine (``docs/experiments.md``)."""
+    fast_chunk_points: int = 1_100_000
+    """The same for the fast path (Eq. 2/6 + Eq. 9), counted in edge points (particles x cameras
+    x points per camera): each call takes ``fast_chunk_points // (cameras x points)`` particles
+    (0 = all at once)."""
+    compile: bool = False
+    """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): a compile of
+    ~16 s on first use for each particle chunk shape, then a faster filter step. Needs a C++
+    compiler; without one the tracker warns and runs eagerly."""
+
+    def __post_init__(self):
+        choice("compute.device", self.device, ("auto", "cpu", "cuda"))
+        for key in ("chunk_particles", "fast_chunk_points"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"'compute.{key}' must be an integer >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
 class TrackConfig:
-    """The whole tracker's configuration: one frozen dataclass per pipeline stage."""
+    """The whole tracker's configuration: one frozen dataclass per pipeline stage, then the
+    method around the filter (``tracker``, ``blob_search``) and how it is computed (``compute``)."""
 
     body: BodyConfig = field(default_factory=BodyConfig)
     imaging: ImagingConfig = field(default_factory=ImagingConfig)
@@ -144,6 +244,8 @@ class TrackConfig:
     cues: CueConfig = field(default_factory=CueConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    blob_search: BlobSearchConfig = field(default_factory=BlobSearchConfig)
+    compute: ComputeConfig = field(default_factory=ComputeConfig)
 
 
 def config_from_dict(data: dict, where: str = "<dict>") -> TrackConfig:
@@ -157,7 +259,7 @@ def config_to_dict(cfg) -> dict:
 
 
 def load_config(path=None) -> "TrackConfig":
-    """Read a YAML preset; ``None`` gives the defaults (= ``configs/paper.yaml``)."""
+    """Read a YAML preset; ``None`` gives the defaults (= ``configs/paper_plus.yaml``)."""
     if path is None:
         return TrackConfig()
     path = Path(path)

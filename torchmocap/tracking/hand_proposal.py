@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import torch
 
+from torchmocap.blobs import BlobObservation
 from torchmocap.body import BodyModel
 from torchmocap.body.arm_ik import arm_to_point
-from torchmocap.blobs import BlobObservation
 
 __all__ = ["ARM_DOFS", "SIDES", "HandProposal"]
 

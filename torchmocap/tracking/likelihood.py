@@ -1,21 +1,27 @@
 """The tracker's per-frame likelihood: the prior, the cues' inputs, the fast and reference paths.
 
-``TrackerLikelihood`` is mixed into ``Tracker`` (it uses the tracker's model, samplers, config
-and device); split out of ``tracker.py`` along the seam between "what one frame's
-likelihood is" and "how frames are tracked".
+``LikelihoodFactory(config, model, sampler, rig, device).make(maps, blobs)`` is one frame's
+``q [N, D] -> log p(z | q) [N]``: the configured cues (``torchmocap.cues``) on the frame's maps
+and blobs plus the tracker's priors. Two paths give the same numbers: the reference path
+(``cue_inputs`` + ``cues.Likelihood``; any likelihood, differentiable) and the fast path for
+Eq. 2 / Eq. 6 + Eq. 9 (FK particle-last straight into ``grid_sample``'s grid; no gradients).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
 
-from torchmocap.cues import (CueInputs, log_p_distance_missing, log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums,
-                   region_samples, sample_map)
 from torchmocap.blobs import BlobObservation
+from torchmocap.body import BodyModel, EdgeGrid
+from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
+                             log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
+from torchmocap.tracking.compute import compiled_or_eager
+from torchmocap.tracking.config import TrackConfig
 
-__all__ = ["FAST_PATH_TERMS", "TrackerLikelihood", "split_particles"]
+__all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "split_particles"]
 
 FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
 """Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
@@ -31,8 +37,43 @@ def split_particles(q: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
     return q.split(-(-n // pieces))
 
 
-class TrackerLikelihood:
-    """Likelihood methods of ``Tracker`` (a mixin: ``Tracker.__init__`` sets what they use)."""
+class LikelihoodFactory:
+    """Builds each frame's log-likelihood, and scores an estimate.
+
+    Args:
+        config: the whole configuration (``cues``, ``body``, ``tracker`` priors, ``compute``).
+        model: the body model, on ``device``.
+        sampler: the model's silhouette edge sampler for the rig.
+        rig: the stereo rig (``rig.cameras``: the map batch).
+        device: where the particles live.
+
+    Attributes:
+        use_fast_path: whether ``make`` takes the fast path (fused FK, Eq. 2/6 + Eq. 9 only, one
+            image size).
+        partitions: (dof columns, edge sampler, blob row, share of the edge points) per body
+            part, when ``tracker.partitioned``; else None.
+    """
+
+    def __init__(self, config: TrackConfig, model: BodyModel, sampler, rig, device: torch.device):
+        self.config, self.model, self.sampler, self.rig, self.device = config, model, sampler, rig, device
+        self.likelihood = Likelihood(config.cues)
+        self.needs_normals = "eq1" in self.likelihood.terms
+        self.needs_region = "eq3" in self.likelihood.terms
+        # The fast path: FK particle last -> edge points as grid_sample's grid -> Eq. 2/6 + Eq. 9
+        # (the same numbers as the reference path through cue_inputs and Likelihood; the filter
+        # step ~5x faster, scripts/benchmark.py).
+        self.use_fast_path = (config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
+                              and sampler.same_image_size)  # one grid per camera batch: one size
+        self.edge_grid = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index]).to(device)
+        self.frames_fn = model.fused_fk.frames_particles_last  # q -> FK frames, particle last
+        self.grid_fn = self.edge_grid  # frames -> GridPoints
+        if config.compute.compile and self.use_fast_path:
+            self.frames_fn, self.grid_fn = compiled_or_eager(self.frames_fn), compiled_or_eager(self.grid_fn)
+        i = model.dof_names.index
+        self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=device)
+        self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
+                                                for side in ("left", "right")], device=device)
+        self.partitions = self._make_partitions() if config.tracker.partitioned else None
 
     def _make_partitions(self):
         """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
@@ -52,12 +93,16 @@ class TrackerLikelihood:
         return out
 
     def log_prior(self, q: torch.Tensor) -> torch.Tensor:
-        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt, and (when
+        """``q [N, D] -> [N]``: the upright prior on the root's lean and tilt (when
+        ``tracker.upright_sigma_rad`` > 0), and (when
         ``tracker.shoulder_pair_limit_rad`` > 0) a soft limit on raising an arm by flexion and
         abduction at once."""
         t = self.config.tracker
-        lean = q[:, self.lean_cols] / t.upright_sigma_rad
-        log_p = -0.5 * (lean * lean).sum(-1)
+        if t.upright_sigma_rad > 0:
+            lean = q[:, self.lean_cols] / t.upright_sigma_rad
+            log_p = -0.5 * (lean * lean).sum(-1)
+        else:
+            log_p = torch.zeros(q.shape[0], dtype=q.dtype, device=q.device)
         if t.shoulder_pair_limit_rad > 0:
             both = q[:, self.shoulder_pair_cols].amin(-1)  # [N, 2 arms]: the smaller of flex, abd
             over = (both - t.shoulder_pair_limit_rad).clamp(min=0.0) / t.shoulder_pair_sigma_rad
@@ -80,9 +125,9 @@ class TrackerLikelihood:
             model_points_mm=self.model.blob_points_from_links(pose.link_poses),
             blob_positions_mm=positions, blob_present=present)
 
-    def make_log_likelihood(self, maps, blobs: BlobObservation, chunked: bool = True):
+    def make(self, maps, blobs: BlobObservation, chunked: bool = True):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
-        (``chunked``: ``tracker.chunk_particles`` at a time on the reference path,
+        (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
         ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
         tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
         positions = blobs.positions_mm.to(self.device)
@@ -103,19 +148,19 @@ class TrackerLikelihood:
             # the fast path computes no gradients: q that needs them (refinement) takes the reference
             fast = stages is not None and not (q.requires_grad and torch.is_grad_enabled())
             fn = fast_fn if fast else reference_fn
-            chunk = (self.fast_chunk() if fast else self.config.tracker.chunk_particles) if chunked else 0
+            chunk = (self.fast_chunk() if fast else self.config.compute.chunk_particles) if chunked else 0
             parts = split_particles(q, chunk)
             return fn(q) if len(parts) == 1 else torch.cat([fn(part) for part in parts])
 
         return log_likelihood
 
     def fast_chunk(self) -> int:
-        """Particles per fast-path likelihood call (``tracker.fast_chunk_points``; 0: all)."""
-        budget = self.config.tracker.fast_chunk_points
+        """Particles per fast-path likelihood call (``compute.fast_chunk_points``; 0: all)."""
+        budget = self.config.compute.fast_chunk_points
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
     def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
-        """``make_log_likelihood``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
+        """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
         one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py`` times
         them apart): ``project(q) -> (GridPoints | None, model points [n, 3, 3] | None)`` (FK and
         edge points), ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums,
@@ -156,10 +201,6 @@ class TrackerLikelihood:
         counts): each factor applies the configured cues to its parts' edge points and its blob,
         with the sigmas rescaled so that the per-point and per-blob weights equal the full
         likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs)."""
-        import dataclasses
-
-        from torchmocap.cues import evaluate_log_likelihood
-
         cfg = self.config.cues
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
@@ -182,7 +223,9 @@ class TrackerLikelihood:
         return factors
 
     def score(self, q: torch.Tensor, maps, blobs: BlobObservation) -> tuple[float, float, float]:
-        """(confidence, edge_score, blob_error_mm) of one configuration ``q [D]``."""
+        """(confidence, edge_score, blob_error_mm) of one configuration ``q [D]``: the mean
+        spread-gradient value under its edges, times exp(-d^2 / 2 sigma^2) for the mean distance d
+        of its face and hands from the blobs seen (``tracker.confidence_blob_sigma_mm``)."""
         pose = self.model(q[None])
         edges = self.sampler(pose.link_poses)
         g = sample_map(maps.gradient, edges.uv)
@@ -192,7 +235,7 @@ class TrackerLikelihood:
         if bool(present.any()):
             d = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0] - blobs.positions_mm.to(self.device), dim=-1)
             blob_error = float(d[present].mean())
-            blob_term = math.exp(-0.5 * (blob_error / 150.0) ** 2)
+            blob_term = math.exp(-0.5 * (blob_error / self.config.tracker.confidence_blob_sigma_mm) ** 2)
         else:
             blob_error, blob_term = float("nan"), 1.0
         return edge_score * blob_term, edge_score, blob_error

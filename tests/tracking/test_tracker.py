@@ -24,7 +24,7 @@ def scene(tmp_path_factory):
 def test_tracker_initialises_itself_and_converges(scene):
     seq = open_sequence(scene)
     cfg = replace_path(TrackConfig(), "filter.particles", 400)
-    cfg = replace_path(cfg, "tracker.device", "cpu")
+    cfg = replace_path(cfg, "compute.device", "cpu")
     tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
     results = list(tracker.run(seq.frames()))
     est = np.stack([r.keypoints_mm.numpy() for r in results])
@@ -41,21 +41,21 @@ def test_chunked_likelihood_equals_the_whole_batch(scene):
 
     seq = open_sequence(scene)
     frame = seq[3]
-    base = replace_path(TrackConfig(), "tracker.device", "cpu")
+    base = replace_path(TrackConfig(), "compute.device", "cpu")
     values = {}
     for chunk in (0, 128):  # 0: all at once
         # chunk 128: 128 particles a call on the reference path, 100 000 points (47 particles) on the fast one
-        cfg = replace_path(replace_path(base, "tracker.chunk_particles", chunk), "tracker.fast_chunk_points",
+        cfg = replace_path(replace_path(base, "compute.chunk_particles", chunk), "compute.fast_chunk_points",
                            100000 if chunk else 0)
         tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
         maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
-        blobs = tracker.blob_detector(maps.skin)
+        blobs = tracker.blob_search.detector(maps.skin)
         gen = torch.Generator().manual_seed(0)
         q = tracker.model.rest_pose + 0.05 * torch.randn(300, tracker.model.D, generator=gen)
         q[:, :3] = torch.from_numpy(seq.truth_poses[1][3, :3]).float()  # at the person's root
         for fast in (True, False):
-            tracker.use_fast_path = fast
-            values[chunk, fast] = tracker.make_log_likelihood(maps, blobs)(q)
+            tracker.likelihood.use_fast_path = fast
+            values[chunk, fast] = tracker.likelihood.make(maps, blobs)(q)
     for fast in (True, False):
         assert values[0, fast].shape == (300,) and float(values[0, fast].std()) > 0.1  # particles differ
         torch.testing.assert_close(values[128, fast], values[0, fast], rtol=1e-5, atol=1e-4)
@@ -67,25 +67,25 @@ def test_fast_path_likelihood_equals_the_reference_path(scene, likelihood):
 
     seq = open_sequence(scene)
     frame = seq[3]
-    cfg = replace_path(replace_path(TrackConfig(), "tracker.device", "cpu"), "cues.likelihood", likelihood)
-    tracker = Tracker(replace_path(replace_path(cfg, "tracker.chunk_particles", 128), "tracker.fast_chunk_points", 100000),
+    cfg = replace_path(replace_path(TrackConfig(), "compute.device", "cpu"), "cues.likelihood", likelihood)
+    tracker = Tracker(replace_path(replace_path(cfg, "compute.chunk_particles", 128), "compute.fast_chunk_points", 100000),
                       seq.rig, seq.subject, seq.fps)
-    assert tracker.use_fast_path
+    assert tracker.likelihood.use_fast_path
     maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
-    blobs = tracker.blob_detector(maps.skin)
+    blobs = tracker.blob_search.detector(maps.skin)
     gen = torch.Generator().manual_seed(1)
     q = tracker.model.rest_pose + 0.1 * torch.randn(300, tracker.model.D, generator=gen)
     q[:, :3] = torch.from_numpy(seq.truth_poses[1][3, :3]).float() + 100 * torch.randn(300, 3, generator=gen)
     q[:5, 0] += 1500.0  # partly outside the image
-    fast = tracker.make_log_likelihood(maps, blobs)(q)
-    tracker.use_fast_path = False
-    reference = tracker.make_log_likelihood(maps, blobs)(q)
+    fast = tracker.likelihood.make(maps, blobs)(q)
+    tracker.likelihood.use_fast_path = False
+    reference = tracker.likelihood.make(maps, blobs)(q)
     assert float(reference.std()) > 0.1
     torch.testing.assert_close(fast, reference, rtol=1e-5, atol=2e-4)
     # q that needs gradients (refinement) takes the differentiable reference path
-    tracker.use_fast_path = True
+    tracker.likelihood.use_fast_path = True
     q_grad = q[:20].clone().requires_grad_(True)
-    tracker.make_log_likelihood(maps, blobs)(q_grad).sum().backward()
+    tracker.likelihood.make(maps, blobs)(q_grad).sum().backward()
     assert q_grad.grad is not None and bool(q_grad.grad.abs().sum() > 0)
 
 
@@ -117,7 +117,7 @@ def test_cli_bad_inputs_give_one_clear_error(scene, tmp_path, capsys):
 def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
     import torch
 
-    from torchmocap.tracking import tracker as tracker_module
+    from torchmocap.tracking import compute as tracker_module
 
     def broken_compile(fn, dynamic=False):
         def compiled(*args):
@@ -126,7 +126,7 @@ def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
 
     monkeypatch.setattr(torch, "compile", broken_compile)
     fn = tracker_module.compiled_or_eager(lambda x: x + 1)
-    with pytest.warns(UserWarning, match="tracker.compile: torch.compile failed"):
+    with pytest.warns(UserWarning, match="compute.compile: torch.compile failed"):
         assert fn(1) == 2
     assert fn(2) == 3  # eager from then on, no second warning
 
@@ -134,7 +134,7 @@ def test_compile_failure_falls_back_to_eager_with_one_warning(monkeypatch):
 def test_compiled_function_errors_after_a_good_first_call_are_not_swallowed(monkeypatch):
     import torch
 
-    from torchmocap.tracking import tracker as tracker_module
+    from torchmocap.tracking import compute as tracker_module
 
     monkeypatch.setattr(torch, "compile", lambda fn, dynamic=False: fn)  # "compiles" fine
     calls = []
@@ -170,19 +170,19 @@ def test_adaptive_noise_amplifies_each_arm_by_its_hand_blob_distance():
 
     cfg = replace_path(replace_path(TrackConfig(), "tracker.adaptive_noise_mm", 150.0), "filter.amplification", 1.5)
     tracker = Tracker(cfg, StereoRig.paper_default(320, 240))
-    assert tracker._adaptive_amplification(BlobObservation.missing()) == 1.5  # no estimate yet
-    tracker.last_estimate = tracker.model.rest_pose.clone()
-    predicted = tracker._predicted_blob_points().double()
+    assert tracker.adaptive_amplification(BlobObservation.missing()) == 1.5  # no estimate yet
+    tracker.state.last_estimate = tracker.model.rest_pose.clone()
+    predicted = tracker.blob_search.predicted_points(tracker.last_estimate).double()
     offsets = torch.tensor([[0.0, 0.0, 600.0], [0.0, 300.0, 0.0], [0.0, 0.0, 900.0]], dtype=torch.float64)
     blobs = BlobObservation((predicted + offsets).float(), torch.tensor([True, True, True]),
                             torch.zeros(3, 2, 2), torch.zeros(3, 2))
-    amp = tracker._adaptive_amplification(blobs)
+    amp = tracker.adaptive_amplification(blobs)
     names = tracker.model.dof_names
     for i, name in enumerate(names):
         want = 1.5 * (2.0 if name.startswith("left_") else 3.0 if name.startswith("right_") else 1.0)  # 300/150; 900/150 capped at 3
         assert float(amp[i]) == pytest.approx(want), name
     missing_right = BlobObservation(blobs.positions_mm, torch.tensor([True, True, False]), blobs.centroids_px, blobs.areas_px)
-    amp = tracker._adaptive_amplification(missing_right)
+    amp = tracker.adaptive_amplification(missing_right)
     assert float(amp[names.index("right_elbow")]) == pytest.approx(1.5)
 
 
@@ -200,9 +200,9 @@ def test_shoulder_pair_prior_against_the_formula():
     q[3, names.index("left_shoulder_flex")], q[3, names.index("left_shoulder_abd")] = 1.3, 1.4
     upright = -0.5 * (0.1 / 0.2) ** 2
     want = [upright, upright - 0.5 * ((2.5 - 1.2) / 0.15) ** 2, upright, upright - 0.5 * ((1.3 - 1.2) / 0.15) ** 2]
-    np.testing.assert_allclose(tracker.log_prior(q).double().numpy(), want, rtol=1e-5)
+    np.testing.assert_allclose(tracker.likelihood.log_prior(q).double().numpy(), want, rtol=1e-5)
     off = Tracker(TrackConfig(), StereoRig.paper_default(320, 240))
-    np.testing.assert_allclose(off.log_prior(q).numpy(), [upright] * 4, rtol=1e-6)
+    np.testing.assert_allclose(off.likelihood.log_prior(q).numpy(), [upright] * 4, rtol=1e-6)
 
 
 def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
@@ -215,8 +215,8 @@ def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
 
     rig = StereoRig.paper_default(320, 240)
     tracker = Tracker(TrackConfig(), rig)
-    tracker.last_estimate = tracker.model.rest_pose.clone()
-    predicted = tracker._predicted_blob_points()  # [3, 3] face, left hand, right hand
+    tracker.state.last_estimate = tracker.model.rest_pose.clone()
+    predicted = tracker.blob_search.predicted_points(tracker.last_estimate)  # [3, 3] face, left hand, right hand
     left_hand = torch.tensor([0.0, 100.0, 2300.0], dtype=torch.float64)  # in front of the belly
     decoy = left_hand * 1.15  # on the left hand's left-camera ray, 345 mm deeper: its left pixels
     uv = rig.project(torch.stack((left_hand, decoy)))  # [2, 2 cameras, 2]
@@ -230,7 +230,7 @@ def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
     def fallback(centroids_px):
         matched = MatchedBlobs(decoy[None], centroids_px[None], torch.full((1, 2), 100.0, dtype=torch.float64))
         monkeypatch.setattr(tracker_module, "matched_blobs", lambda skin, rig, config: matched)
-        return tracker._fallback_blobs(skin, predicted, local)
+        return tracker.blob_search._fallback_blobs(skin, predicted, local, tracker.last_estimate)
 
     # control: the decoy, 3D-far (> 150 mm) from the local left hand, is plausible for the right hand
     assert (decoy - left_hand).norm() > 150.0

@@ -2,25 +2,17 @@
 
 import numpy as np
 import pytest
+from conftest import TINY_SCENES as SCENES, tiny_scene
 import torch
 
 from torchmocap.tracking.batch import BatchTracker, batch_key
 from torchmocap.config import ConfigError, TrackConfig, replace_path
 from torchmocap.sources import open_sequence
 from torchmocap.metrics import per_frame_error_mm
-from torchmocap.synth.scene import make_scene
 from torchmocap.tracking.tracker import Tracker
 
-SCENES = {"wave": ("procedural:wave", "clean", 3), "turn": ("procedural:turn", "clean", 3)}
 
 
-def tiny_scene(tmp_path_factory, name):
-    """A 1 s, 160 x 120 scene, rendered once per test session (shared by the test modules)."""
-    out = tmp_path_factory.getbasetemp() / "tiny_scenes" / name
-    if not (out / "meta.yaml").is_file():
-        motion, level, seed = SCENES[name]
-        make_scene(motion, level, 1.0, seed, out, width=160, height=120)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +33,8 @@ def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
     cfg = replace_path(cfg, "tracker.adaptive_noise_mm", adaptive_noise_mm)
     if init_frames is not None:  # a short search phase: reach tracking within a few frames
         cfg = replace_path(cfg, "tracker.init_frames", init_frames)
-    cfg = replace_path(cfg, "tracker.chunk_particles", 16)  # the Tracker's own chunks must not split rows
-    return replace_path(replace_path(cfg, "tracker.device", "cpu"), "tracker.seed", seed)
+    cfg = replace_path(cfg, "compute.chunk_particles", 16)  # the Tracker's own chunks must not split rows
+    return replace_path(replace_path(cfg, "compute.device", "cpu"), "tracker.seed", seed)
 
 
 def _tracker(seq, particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
@@ -50,7 +42,7 @@ def _tracker(seq, particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
     # BatchTracker evaluates the reference likelihood path (its maps are per sequence); the
     # serial tracker it is compared with draw for draw must too: the fast path's values agree
     # to ~1e-5, enough to flip a resampling draw now and then
-    tracker.use_fast_path = False
+    tracker.likelihood.use_fast_path = False
     return tracker
 
 
@@ -72,7 +64,7 @@ def test_one_sequence_reproduces_the_tracker(scenes, amplified):
     lead = _tracker(seq, 80, init_frames=6, adaptive_noise_mm=mm)
     if amplified:
         for t in (serial, lead):
-            t._adaptive_amplification = lambda blobs: torch.linspace(1.0, 3.0, t.model.D)
+            t.adaptive_amplification = lambda blobs: torch.linspace(1.0, 3.0, t.model.D)
     batch = BatchTracker([lead])
     for f in frames:
         left, right = (None, None) if f.index == 3 else (f.left, f.right)
@@ -94,7 +86,7 @@ def test_two_sequences_track_like_serial(scenes):
     from seed to seed on these scenes, and now and then a run loses the person on these tiny
     1 s scenes (one of 8 runs at 409 mm): each mode runs 2 seeds, so the mean over the two
     sequences and seeds of one mode has a standard error of ~20 mm and the difference of the
-    two modes' means ~28 mm; 120 mm is 4 of those. ``tests/test_evaluate.py`` compares 4 runs
+    two modes' means ~28 mm; 120 mm is 4 of those. ``tests/evaluation/test_suite.py`` compares 4 runs
     per mode.
     """
     names, n, T = ("wave", "turn"), 120, 24
@@ -125,17 +117,17 @@ def test_rows_in_different_phases_and_lengths(scenes):
     for f in frames[:4]:
         out = batch.step([(f.left, f.right)] * 3, f.index)
     assert all(r.state == "tracking" for r in out)
-    batch.trackers[1].q = None  # as the Tracker does after a loss
+    batch.trackers[1].state.q = None  # as the Tracker does after a loss
     q_before = batch.q[2].clone()
     f = frames[4]
     out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
     assert [r.state if r else None for r in out] == ["tracking", "init", None]
-    assert batch.trackers[1].frames_since_init == 1 and batch.trackers[0].frames_since_init == 5
+    assert batch.trackers[1].state.frames_since_init == 1 and batch.trackers[0].state.frames_since_init == 5
     assert torch.equal(batch.q[2], q_before)  # the ended row did not move
     for f in frames[5:7]:
         out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
     assert out[1].state == "init" and out[0].state == "tracking"
-    assert batch.trackers[1].q is not None and batch.trackers[1].log_w is not None
+    assert batch.trackers[1].state.q is not None and batch.trackers[1].state.log_w is not None
     assert np.isfinite(out[1].keypoints_mm.numpy()).all()
 
 

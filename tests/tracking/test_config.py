@@ -6,16 +6,23 @@ from torchmocap.config import ConfigError, TrackConfig, config_from_dict, load_c
 from conftest import REPO
 
 
-def test_paper_preset_equals_defaults():
-    assert load_config(REPO / "configs" / "paper.yaml") == TrackConfig()
+def test_default_preset_equals_defaults():
+    assert load_config(REPO / "configs" / "paper_plus.yaml") == TrackConfig()
 
 
 @pytest.mark.parametrize("name, changes", [
     ("partitioned.yaml", {("tracker", "partitioned"): True}),
     ("annealed.yaml", {("filter", "annealing_layers"): 3, ("tracker", "shoulder_pair_limit_rad"): 1.2}),
-    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("tracker", "compile"): True}),
+    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("compute", "compile"): True}),
+    ("paper_exact.yaml", {  # the paper as published: every addition of ours off
+        ("imaging", "skin_opening_px"): 1, ("blobs", "row_edge_disparity"): False, ("blobs", "drop_border_blobs"): False,
+        ("filter", "estimate"): "weighted_mean", ("tracker", "init_frames"): 0, ("tracker", "init_anchor"): "view",
+        ("tracker", "lost_confidence"): 0.0, ("tracker", "hand_proposal_fraction"): 0.0,
+        ("tracker", "upright_sigma_rad"): 0.0, ("tracker", "learn_colors"): False,
+        ("blob_search", "local_search"): False, ("blob_search", "skin_background"): False,
+        ("blob_search", "attached_to_shirt"): False}),
 ])
-def test_other_presets_differ_from_the_paper_only_where_they_say(name, changes):
+def test_other_presets_differ_from_the_default_only_where_they_say(name, changes):
     preset = load_config(REPO / "configs" / name)
     expected = TrackConfig()
     for (section, key), value in changes.items():

@@ -1,0 +1,127 @@
+# The paper as published (Azad, Ude, Asfour, Cheng and Dillmann): plain Condensation with
+# N = 1000 particles and the paper's likelihood, Eq. 10 = Eq. 6 (edges) + Eq. 9 (the 3-D
+# distance of head and hands to their triangulated skin blobs), the weighted-mean estimate, the
+# paper's image line with fixed HSI colour intervals (no skin opening), blobs found, matched
+# by size, aspect and epipolar geometry, triangulated from their centroids and labelled over
+# the whole image every frame. Nothing of ours: no hand-blob proposal, no upright prior, no
+# learned colours, no local blob search, no skin background, no shirt attachment, no start-up
+# search phase and no first guess (the cloud starts spread over the field of view, as the
+# paper's Fig. 8 shows it finding the person by itself), no loss detection.
+# The colour intervals are the configured defaults: give your own (python -m torchmocap.colors).
+body:
+  kind: upper17
+  edge_spacing_px: 1.0
+  min_distance_mm: 1500.0
+  fk: fused
+imaging:
+  shirt_hsi:
+  - 200.0
+  - 250.0
+  - 0.35
+  - 1.0
+  - 0.08
+  - 0.95
+  skin_hsi:
+  - 345.0
+  - 34.0
+  - 0.15
+  - 0.42
+  - 0.2
+  - 0.98
+  smooth_kernel: 3
+  smooth_sigma: 0.8
+  spread_kernel: 5
+  spread_sigma: 1.0
+  skin_opening_px: 1
+  backend: kornia
+blobs:
+  min_area_px: 20
+  max_area_px: 6000
+  max_aspect: 3.5
+  connectivity: 8
+  max_candidates: 6
+  max_epipolar_px: 4.0
+  max_size_ratio: 2.0
+  max_aspect_ratio_change: 2.0
+  min_depth_mm: 500.0
+  max_depth_mm: 6000.0
+  head_min_area_fraction: 0.5
+  max_hand_head_distance_mm: 1200.0
+  max_prediction_distance_mm: 350.0
+  row_edge_disparity: false
+  drop_border_blobs: false
+cues:
+  likelihood: eq6+eq9
+  sigma_g: 0.15
+  sigma_r: 0.15
+  sigma_d_mm: 45.0
+  blob_depth_weight: 1.0
+  sigma_search_px: 1.0
+  search_px: 5
+  mu_px: 5.0
+  edge_threshold: 0.5
+  sample_mode: bilinear
+  per_camera: true
+filter:
+  particles: 1000
+  amplification: 1.0
+  annealing_layers: 1
+  survival_rate: 0.5
+  noise_decay: 0.7071067811865476
+  estimate: weighted_mean
+  resampling: systematic
+tracker:
+  seed: 0
+  reference_fps: 30.0
+  noise_scale: 1.0
+  init_frames: 0
+  init_amplification: 2.0
+  init_annealing_layers: 3
+  init_anchor: view
+  init_position_sigma_mm: 120.0
+  init_pelvis_below_shirt: 0.18
+  init_pelvis_behind_shirt: 0.3
+  init_depth_range_mm:
+  - 1500.0
+  - 5000.0
+  init_view_fraction: 0.8
+  init_view_height_mm: 300.0
+  init_yaw_sigma_rad: 0.6
+  init_lean_sigma_rad: 0.1
+  init_neck_fraction: 0.3
+  lost_confidence: 0.0
+  lost_frames: 15
+  confidence_blob_sigma_mm: 150.0
+  adaptive_noise_mm: 0.0
+  adaptive_noise_max: 3.0
+  shoulder_pair_limit_rad: 0.0
+  shoulder_pair_sigma_rad: 0.15
+  hand_proposal_fraction: 0.0
+  hand_proposal_reach_margin_mm: 150.0
+  upright_sigma_rad: 0.0
+  learn_colors: false
+  partitioned: false
+blob_search:
+  local_search: false
+  settle_frames: 5
+  area_factor:
+  - 4.0
+  - 2.5
+  - 2.5
+  gate_mm: 400.0
+  fallback_reach_margin_mm: 250.0
+  hand_face_gap_mm: 200.0
+  taken_distance_mm: 150.0
+  taken_pixels_px: 4.0
+  init_face_window_factor: 3.0
+  init_neck_below_shirt_top: 0.1
+  init_hand_reach_margin_mm: 150.0
+  skin_background: false
+  keep_out_radii: 2.5
+  attached_to_shirt: false
+  attached_radii: 2.5
+compute:
+  device: auto
+  chunk_particles: 500
+  fast_chunk_points: 1100000
+  compile: false

@@ -1,0 +1,77 @@
+"""One sequence's track: its particles and the bookkeeping around them (start-up, loss, history).
+
+``TrackState`` is what the single and the batched tracker keep per sequence; its methods are
+the loss monitor (``conclude``) and the phase rules (``searching``, ``settled``), so that both
+trackers follow one set of rules.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from torchmocap.blobs import BlobObservation
+from torchmocap.tracking.config import TrackConfig
+
+__all__ = ["TrackState"]
+
+
+@dataclass
+class TrackState:
+    """The state of one sequence's track between frames.
+
+    Attributes:
+        q: ``[N, D]`` the particles (None: (re-)initialise on the next frame).
+        log_w: ``[N]`` their log-weights (None: uniform, just (re-)initialised).
+        frames_since_init: frames stepped since the last (re-)initialisation.
+        low_confidence_run: consecutive frames whose confidence was below ``tracker.lost_confidence``.
+        reinitialisations: how often the track was lost and started again.
+        last_estimate: ``[D]`` the last frame's estimate (CPU), None before the first.
+        last_blobs: the last frame's blobs.
+    """
+
+    q: torch.Tensor | None = None
+    log_w: torch.Tensor | None = None
+    frames_since_init: int = 0
+    low_confidence_run: int = 0
+    reinitialisations: int = 0
+    last_estimate: torch.Tensor | None = None
+    last_blobs: BlobObservation | None = None
+
+    @property
+    def starting(self) -> bool:
+        """Whether this frame (re-)initialises the track."""
+        return self.q is None
+
+    def settled(self, config: TrackConfig) -> bool:
+        """Whether the cloud has had ``blob_search.settle_frames`` frames to settle."""
+        return self.q is not None and self.frames_since_init >= config.blob_search.settle_frames
+
+    def start(self, q: torch.Tensor) -> None:
+        """A fresh cloud ``q [N, D]`` with uniform weights."""
+        self.q, self.log_w = q, None
+        self.frames_since_init = 0
+
+    def searching(self, config: TrackConfig) -> bool:
+        """Whether this frame belongs to the start-up search (``tracker.init_frames``)."""
+        return self.frames_since_init < config.tracker.init_frames
+
+    def conclude(self, config: TrackConfig, searching: bool, confidence: float, estimate: torch.Tensor,
+                 blobs: BlobObservation) -> str:
+        """The loss monitor, after a frame's filter step: counts the frame, re-initialises on the
+        next frame after ``tracker.lost_frames`` frames in a row below ``tracker.lost_confidence``,
+        and keeps the estimate and blobs. Returns the frame's state: ``init`` or ``tracking``."""
+        t = config.tracker
+        self.frames_since_init += 1
+        if not searching and confidence < t.lost_confidence:
+            self.low_confidence_run += 1
+            if self.low_confidence_run >= t.lost_frames:
+                self.q, self.log_w = None, None  # re-initialise on the next frame
+                self.low_confidence_run = 0
+                self.reinitialisations += 1
+        else:
+            self.low_confidence_run = 0
+        self.last_estimate = estimate
+        self.last_blobs = blobs
+        return "init" if searching else "tracking"
