@@ -24,7 +24,8 @@ LAYERS = [  # bottom to top: a module may import from its own layer's package an
     ["torchmocap.pipeline"],
     ["torchmocap.evaluation"],
     ["torchmocap.cli_common"],  # the commands' shared options and error handling
-    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibration"],
+    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibration",
+     "torchmocap.calibrate"],
     ["torchmocap"],  # the public API re-exports
 ]
 RANK = {unit: rank for rank, units in enumerate(LAYERS) for unit in units}
