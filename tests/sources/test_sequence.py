@@ -95,7 +95,8 @@ def test_bad_calibration_is_a_sequence_error(tmp_path):
 def test_mismatched_frame_counts(tmp_path):
     _write_seq(tmp_path / "seq")
     (tmp_path / "seq" / "right" / f"{T - 1:06d}.png").unlink()
-    with pytest.raises(SequenceError, match=rf"left/ has {T} frames but right/ has {T - 1}"):
+    with pytest.raises(SequenceError, match=rf"left/{T - 1:06d}.png: frame number {T - 1} has no image in .*right/ "
+                                            rf"\(left/ has {T} frames numbered 0-{T - 1}, right/ has {T - 1}"):
         open_sequence(tmp_path / "seq")
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import yaml
+
+from torchmocap.schema import is_finite_number, read_yaml
 
 __all__ = ["SubjectError", "SubjectMeasurements", "load_subject", "save_subject"]
 
@@ -17,6 +18,21 @@ class SubjectError(ValueError):
 
 RATIOS = ("hem_width_ratio", "face_forward_ratio", "face_drop_ratio", "face_radius_ratio")
 """The measurements that are ratios, not lengths in mm."""
+
+HUMAN_RANGES = {
+    "shoulder_width": (150.0, 600.0), "torso_length": (200.0, 800.0), "neck_to_head": (90.0, 400.0),
+    "head_radius": (50.0, 180.0), "upper_arm_length": (120.0, 600.0), "forearm_length": (100.0, 550.0),
+    "hand_length": (30.0, 250.0), "torso_radius": (60.0, 350.0), "torso_depth_radius": (40.0, 300.0),
+    "shirt_hem_below_pelvis": (0.0, 400.0), "waist_height": (0.0, 400.0), "hem_width_ratio": (0.3, 1.5),
+    "upper_arm_radius": (20.0, 150.0), "forearm_radius": (15.0, 120.0), "hand_radius": (15.0, 120.0),
+    "face_forward_ratio": (0.0, 1.0), "face_drop_ratio": (0.0, 1.0), "face_radius_ratio": (0.2, 1.5),
+    "hip_width": (80.0, 450.0), "thigh_length": (150.0, 800.0), "shin_length": (150.0, 800.0),
+    "thigh_radius": (30.0, 200.0), "shin_radius": (20.0, 150.0),
+}
+"""The values a ``subject.yaml`` may hold, per key: (lowest, highest), mm for lengths. Generous
+bounds, from a small child (about 1 m tall, 0.55 x the default adult) to a very large adult
+(about 2.2 m, 1.3 x, with the widths of a heavy build); a value outside them is not a person's but
+a unit or a typing mistake (a subject.yaml in metres or centimetres, an arm of 10 m)."""
 
 
 @dataclass(frozen=True)
@@ -68,8 +84,8 @@ class SubjectMeasurements:
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-                unit = "" if f.name in RATIOS else " of mm"
+            if not is_finite_number(value) or value <= 0:
+                unit = " (a ratio)" if f.name in RATIOS else " of mm"
                 raise SubjectError(f"subject measurement '{f.name}' must be a positive finite number{unit}, got {value!r}")
 
     @property
@@ -85,29 +101,47 @@ class SubjectMeasurements:
         return {k: float(v) for k, v in asdict(self).items()}
 
 
+def _check_human(path: Path, key: str, value: float) -> None:
+    """A ``subject.yaml`` value within :data:`HUMAN_RANGES`, else a :class:`SubjectError` that
+    says what the value likely is (metres, centimetres, a percentage)."""
+    lo, hi = HUMAN_RANGES[key]
+    if lo <= value <= hi:
+        return
+    if key in RATIOS:
+        hint = (f"it looks like a percentage (write {value / 100:g})" if lo <= value / 100 <= hi
+                else "a typing mistake?")
+        raise SubjectError(f"{path}: key '{key}' is {value:g}, but this ratio lies between {lo:g} and {hi:g} for "
+                           f"a person: {hint}")
+    for factor, unit in ((1000.0, "metres"), (10.0, "centimetres"), (25.4, "inches")):
+        if lo <= value * factor <= hi:
+            hint = f"it looks like {unit} (subject.yaml is in mm: {value:g} {unit} = {value * factor:g} mm)"
+            break
+    else:
+        hint = "a typing mistake, or another unit? (subject.yaml is in mm)"
+    raise SubjectError(f"{path}: key '{key}' is {value:g} mm, not a person's (between {lo:g} and {hi:g} mm): {hint}")
+
+
 def load_subject(path) -> SubjectMeasurements:
     """Read ``subject.yaml``; missing keys take their defaults.
 
     Raises:
-        SubjectError: naming the file and the key for unknown keys and impossible values.
+        SubjectError: naming the file and the key for unknown keys, impossible values and values
+            outside :data:`HUMAN_RANGES` (the message names the likely unit mistake).
     """
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SubjectError(f"{path}: subject file not found") from None
-    except yaml.YAMLError as exc:
-        raise SubjectError(f"{path}: not valid YAML ({exc})") from None
+    data = read_yaml(path, SubjectError, "subject")
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise SubjectError(f"{path}: expected a mapping of measurement names to mm")
+        raise SubjectError(f"{path}: expected a mapping of measurement names to values (mm, or a ratio)")
     known = {f.name for f in fields(SubjectMeasurements)}
     for key, value in data.items():
         if key not in known:
-            raise SubjectError(f"{path}: unknown key '{key}' (known: {', '.join(sorted(known))})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise SubjectError(f"{path}: key '{key}' must be a positive finite number of mm, got {value!r}")
+            raise SubjectError(f"{path}: unknown key {str(key)!r} (known: {', '.join(sorted(known))})")
+        if not is_finite_number(value) or value <= 0:
+            what = "a positive finite ratio" if key in RATIOS else "a positive finite number of mm"
+            raise SubjectError(f"{path}: key '{key}' must be {what}, got {value!r}")
+        _check_human(path, key, float(value))
     return SubjectMeasurements(**{k: float(v) for k, v in data.items()})
 
 

@@ -11,21 +11,26 @@ path-like (``os.fspath`` gives its name: the video file, ``live-0-1``), so code 
 sequence by its path can name a source too.
 
 Errors are :class:`SequenceError` (a ``ValueError``) naming the file or camera and what is wrong.
+Here too: the checks every source runs when it opens, :func:`require_colour` (the tracker needs
+colour images) and :func:`decoded_frame_count` (a video's true length, not its header's).
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
+import cv2
 import numpy as np
 
 from torchmocap.body import SubjectError, SubjectMeasurements, load_subject
 from torchmocap.geometry import CalibrationError, StereoRig, load_calib
 
-__all__ = ["SequenceError", "Frame", "FrameSource", "load_rig_and_subject"]
+__all__ = ["SequenceError", "Frame", "FrameSource", "decoded_frame_count", "has_colour", "load_rig_and_subject",
+           "require_colour"]
 
 
 class SequenceError(ValueError):
@@ -48,6 +53,75 @@ class Frame:
     left: np.ndarray | None
     right: np.ndarray | None
     missing: bool = False
+
+
+COLOUR_CHROMA = 16
+"""A pixel has colour when max(R, G, B) - min(R, G, B) is at least this (of 255) ..."""
+COLOUR_SATURATION = 0.1
+"""... and its HSI saturation 1 - min / mean at least this (the default skin interval starts at
+0.15, the shirt's at 0.35: pixels below both can be neither)."""
+COLOUR_FRACTION = 0.005
+"""An image has colour when at least this fraction of its pixels has (grey files, R == G == B,
+and desaturated images have none; the development scenes have over 20%)."""
+
+
+def has_colour(rgb: np.ndarray) -> bool:
+    """Whether ``rgb`` (``[H, W, 3]`` uint8) has colour (:data:`COLOUR_FRACTION` of its pixels
+    coloured by :data:`COLOUR_CHROMA` and :data:`COLOUR_SATURATION`)."""
+    hi = rgb.max(axis=2).astype(np.float32)
+    lo = rgb.min(axis=2).astype(np.float32)
+    mean = rgb.mean(axis=2, dtype=np.float32)
+    coloured = (hi - lo >= COLOUR_CHROMA) & (lo < (1.0 - COLOUR_SATURATION) * mean)
+    return bool(coloured.mean() >= COLOUR_FRACTION)
+
+
+def require_colour(read: Callable[[int], np.ndarray | None], n: int, where: str) -> None:
+    """Raise when none of the sampled images of one camera has colour.
+
+    Args:
+        read: image ``i`` of the camera (``[H, W, 3]`` uint8 RGB), None when unreadable.
+        n: the camera's number of images; the first, middle and last are sampled (one dark or
+            grey frame, a lens cap at the start, is no reason to stop).
+        where: the folder or video, for the message.
+
+    Raises:
+        SequenceError: every readable sample is without colour (none readable: no decision).
+    """
+    seen = 0
+    for i in sorted({0, n // 2, n - 1}):
+        img = read(i)
+        if img is None:
+            continue
+        if has_colour(img):
+            return
+        seen += 1
+    if seen:
+        raise SequenceError(f"{where}: the images have no colour (grey, or R = G = B; checked the first, middle and "
+                            f"last frame): the tracker needs colour images: the shirt and skin are found by colour")
+
+
+def decoded_frame_count(cap, path: Path) -> int:
+    """The number of frames ``cap`` (an opened ``cv2.VideoCapture`` of ``path``) decodes.
+
+    The header's count is trusted when its last frame decodes (one seek); otherwise the frames
+    are counted by decoding them all, and a warning names the video and both counts (a
+    truncated file, a header that claims frames the stream lacks). Leaves ``cap`` at frame 0.
+    """
+    claimed = int(round(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+    if claimed > 0:
+        cap.set(cv2.CAP_PROP_POS_FRAMES, claimed - 1)
+        if cap.grab():
+            cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+            return claimed
+    cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+    decoded = 0
+    while cap.grab():
+        decoded += 1
+    cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+    if decoded != claimed:
+        warnings.warn(f"{path}: the video's header claims {max(claimed, 0)} frames but {decoded} decode: using "
+                      f"the {decoded}", UserWarning, stacklevel=2)
+    return decoded
 
 
 def load_rig(calib_path: Path) -> StereoRig:

@@ -10,10 +10,13 @@ A sequence is a folder::
     SEQ/truth/poses.csv            optional: frame,<dof names>
     SEQ/truth/rig.csv              optional: frame, T_cam_world of the left camera (moving rigs)
 
-Images are delivered as RGB uint8 ``[H, W, 3]``. Problems that make a sequence unusable
-(missing calibration, left/right frame counts that differ, images whose size is not the
-calibrated one) raise one :class:`SequenceError` naming the file; a single unreadable frame
-gives a warning and a :class:`Frame` with ``missing=True``.
+Images are delivered as RGB uint8 ``[H, W, 3]``. The files of ``left/`` and ``right/`` are
+paired by the frame number in their names (:mod:`torchmocap.sources.numbering`). Problems that
+make a sequence unusable (missing calibration, a gap in the numbering or a frame in one camera
+only, images whose size is not the calibrated one, images without colour) raise one
+:class:`SequenceError` naming the file; a single unreadable frame (or, with ``allow_gaps``, a
+number without its file) gives a warning naming the file and a :class:`Frame` with
+``missing=True``.
 """
 from __future__ import annotations
 
@@ -25,10 +28,12 @@ from typing import Iterator
 
 import cv2
 import numpy as np
-import yaml
 
 from torchmocap.body import JOINT_NAMES
-from torchmocap.sources.base import Frame, SequenceError, load_rig, load_subject_or_default
+from torchmocap.schema import read_yaml
+from torchmocap.sources.base import (Frame, SequenceError, decoded_frame_count, load_rig, load_subject_or_default,
+                                     require_colour)
+from torchmocap.sources.numbering import FramePairs, pair_by_number
 
 __all__ = ["SequenceError", "Frame", "Sequence", "open_sequence", "IMAGE_SUFFIXES"]
 
@@ -50,8 +55,9 @@ def _png_size(path: Path) -> tuple[int, int] | None:
 
 
 class _ImageFolders:
-    def __init__(self, left: list[Path], right: list[Path]):
-        self.left, self.right = left, right
+    def __init__(self, ldir: Path, rdir: Path, pairs: FramePairs):
+        self.dirs = (ldir, rdir)
+        self.numbers, self.left, self.right = pairs.numbers, pairs.left, pairs.right
 
     def __len__(self) -> int:
         return len(self.left)
@@ -66,16 +72,24 @@ class _ImageFolders:
     def read(self, i: int):
         """-> (left, right, problem message or None)."""
         out, problems = [], []
-        for path in (self.left[i], self.right[i]):
-            img = self._read(path)
-            if img is None:
+        for folder, path in zip(self.dirs, (self.left[i], self.right[i])):
+            img = None if path is None else self._read(path)
+            if path is None:
+                problems.append(f"{folder}: no image numbered {self.numbers[i]} (a gap in the numbering)")
+            elif img is None:
                 problems.append(f"{path}: unreadable image")
             out.append(img)
         return out[0], out[1], "; ".join(problems) or None
 
     def sizes(self, side: int):
         for path in (self.left, self.right)[side]:
-            yield path, _png_size(path) if path.suffix.lower() == ".png" else None
+            if path is not None:
+                yield path, _png_size(path) if path.suffix.lower() == ".png" else None
+
+    def check_colour(self) -> None:
+        for folder, files in zip(self.dirs, (self.left, self.right)):
+            present = [p for p in files if p is not None]
+            require_colour(lambda i: self._read(present[i]), len(present), str(folder))
 
 
 class _Videos:
@@ -88,7 +102,7 @@ class _Videos:
             if not cap.isOpened():
                 raise SequenceError(f"{p}: cannot open the video")
             self.caps.append(cap)
-            counts.append(int(round(cap.get(cv2.CAP_PROP_FRAME_COUNT))))
+            counts.append(decoded_frame_count(cap, p))
         self.counts = counts
         self.size = [(int(c.get(cv2.CAP_PROP_FRAME_WIDTH)), int(c.get(cv2.CAP_PROP_FRAME_HEIGHT))) for c in self.caps]
         self.fps = self.caps[0].get(cv2.CAP_PROP_FPS)
@@ -112,6 +126,16 @@ class _Videos:
         self._next = i + 1
         return out[0], out[1], "; ".join(problems) or None
 
+    def check_colour(self) -> None:
+        for p, cap in zip(self.paths, self.caps):
+            def read(i: int, cap=cap):
+                cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+                ok, img = cap.read()
+                return np.ascontiguousarray(img[..., ::-1]) if ok and img is not None else None
+            require_colour(read, self.counts[0], str(p))
+            cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        self._next = 0
+
     def close(self):
         for cap in self.caps:
             cap.release()
@@ -126,7 +150,9 @@ class Sequence:
         subject: :class:`torchmocap.body.SubjectMeasurements` (``subject.yaml`` or defaults).
         fps: frames per second (``meta.yaml``, else the video's, else 30).
         meta: the ``meta.yaml`` mapping ({} when absent).
-        num_frames: number of stereo frames.
+        num_frames: number of stereo frames (of a video: the frames it decodes).
+        frame_numbers: the number in the file names of each frame (image folders; for videos
+            0, 1, ...).
     """
 
     def __init__(self, path: Path, rig, subject, fps: float, meta: dict, source):
@@ -143,6 +169,10 @@ class Sequence:
     @property
     def num_frames(self) -> int:
         return len(self._source)
+
+    @property
+    def frame_numbers(self) -> list[int]:
+        return list(getattr(self._source, "numbers", range(self.num_frames)))
 
     def __len__(self) -> int:
         return self.num_frames
@@ -282,16 +312,26 @@ class Sequence:
 
 
 def _list_images(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    """The image files of a folder; hidden ones (``.name``, e.g. macOS's ``._000001.png``) are skipped."""
+    return sorted(p for p in folder.iterdir()
+                  if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
 
 
-def open_sequence(path) -> Sequence:
+def open_sequence(path, allow_gaps: bool = False) -> Sequence:
     """Open a sequence folder (docs/formats.md §1) and check it.
 
+    Args:
+        path: the folder.
+        allow_gaps: a frame number that lacks its image in one or both of left/ and right/ is
+            delivered as a missing frame (one warning here, one per frame when read) instead of
+            being an error.
+
     Raises:
-        SequenceError: no such folder, missing or bad ``calib.yaml``, no frames, left and right
-            frame counts differ, an image whose size is not the calibrated one, a bad
-            ``subject.yaml`` or ``meta.yaml``.
+        SequenceError: no such folder, missing or bad ``calib.yaml``, no frames, a file name
+            without a frame number, a gap in the numbering or a frame in one camera only (unless
+            ``allow_gaps``), left and right video frame counts that differ, an image whose size
+            is not the calibrated one, images without colour, a bad ``subject.yaml`` or
+            ``meta.yaml``.
     """
     path = Path(path)
     if not path.is_dir():
@@ -304,10 +344,7 @@ def open_sequence(path) -> Sequence:
     meta: dict = {}
     meta_path = path / "meta.yaml"
     if meta_path.is_file():
-        try:
-            meta = yaml.safe_load(meta_path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise SequenceError(f"{meta_path}: not valid YAML ({exc})") from None
+        meta = read_yaml(meta_path, SequenceError, "meta") or {}
         if not isinstance(meta, dict):
             raise SequenceError(f"{meta_path}: expected a mapping")
     subject = load_subject_or_default(path / "subject.yaml")
@@ -319,12 +356,15 @@ def open_sequence(path) -> Sequence:
             if not d.is_dir():
                 raise SequenceError(f"{d}: folder missing (found the other camera's folder)")
         left, right = _list_images(ldir), _list_images(rdir)
-        if not left:
-            raise SequenceError(f"{ldir}: no images ({', '.join(IMAGE_SUFFIXES)})")
-        if len(left) != len(right):
-            raise SequenceError(f"{path}: left/ has {len(left)} frames but right/ has {len(right)}: "
-                                f"every frame needs both images")
-        source = _ImageFolders(left, right)
+        for d, files in ((ldir, left), (rdir, right)):
+            if not files:
+                raise SequenceError(f"{d}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        pairs = pair_by_number(ldir, rdir, left, right, allow_gaps)
+        source = _ImageFolders(ldir, rdir, pairs)
+        if gaps := [pairs.numbers[i] for i in pairs.incomplete]:
+            lack = "frame number lacks" if len(gaps) == 1 else "frame numbers lack"
+            warnings.warn(f"{path}: {len(gaps)} {lack} an image in left/ or right/ (first: {gaps[0]}): "
+                          f"those frames are marked missing", UserWarning, stacklevel=2)
         for side in (0, 1):
             checked_one = False
             for p, size in source.sizes(side):
@@ -348,9 +388,12 @@ def open_sequence(path) -> Sequence:
                 raise SequenceError(f"{p}: video is {size[0]}x{size[1]}, but {calib} says {W}x{H}")
         if fps is None and source.fps and source.fps > 0:
             fps = source.fps
+        if source.counts[0] == 0:
+            raise SequenceError(f"{source.paths[0]}: no frame decodes")
     else:
         raise SequenceError(f"{path}: no frames: expected left/*.png and right/*.png, "
                             f"or left.mp4 and right.mp4")
+    source.check_colour()
     if fps is None:
         fps = 30.0
     try:

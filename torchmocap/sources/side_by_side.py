@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from torchmocap.sources.base import Frame, FrameSource, SequenceError, calibration_of
+from torchmocap.sources.base import Frame, FrameSource, SequenceError, calibration_of, decoded_frame_count, require_colour
 
 __all__ = ["SideBySideSource"]
 
@@ -26,7 +26,10 @@ class SideBySideSource(FrameSource):
 
     Raises:
         SequenceError: the video cannot be opened, its width is not twice the calibrated width,
-            or its height is not the calibrated height.
+            its height is not the calibrated height, no frame decodes, or a view has no colour.
+
+    ``num_frames`` is the number of frames that decode (a warning names the video when its
+    header claims more).
     """
 
     def __init__(self, video, calib, fps: float | None = None, subject=None):
@@ -46,26 +49,39 @@ class SideBySideSource(FrameSource):
             self._cap.release()
             raise SequenceError(f"{self.path}: video is {w}x{h}, but a side-by-side video for {self.calib_name} "
                                 f"({W}x{H} per camera) must be {2 * W}x{H}")
-        self._count = int(round(self._cap.get(cv2.CAP_PROP_FRAME_COUNT)))
+        self._count = decoded_frame_count(self._cap, self.path)
         if self._count <= 0:
             self._cap.release()
-            raise SequenceError(f"{self.path}: the video declares no frames")
+            raise SequenceError(f"{self.path}: no frame of the video decodes")
         video_fps = self._cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps else (float(video_fps) if video_fps and video_fps > 0 else 30.0)
-        self._next = 0
+        self._next = -1
+        try:
+            for half, side in ((0, "left"), (1, "right")):
+                require_colour(lambda i: self._view(i, half), self._count, f"{self.path} ({side} half)")
+        except SequenceError:
+            self._cap.release()
+            raise
+
+    def _view(self, i: int, half: int):
+        """One half of frame ``i`` (RGB), None when unreadable."""
+        frame = self.read(i, warn=False)
+        return None if frame.missing else (frame.left, frame.right)[half]
 
     @property
     def num_frames(self) -> int:
         return self._count
 
-    def read(self, i: int) -> Frame:
-        """Frame ``i`` (seeks when not the next one); a failed read gives a missing frame."""
+    def read(self, i: int, warn: bool = True) -> Frame:
+        """Frame ``i`` (seeks when not the next one); a failed read gives a missing frame (and,
+        with ``warn``, a warning naming the video and the frame)."""
         if i != self._next:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, i)
         ok, img = self._cap.read()
         self._next = i + 1
         if not ok or img is None:
-            warnings.warn(f"{self.path}: frame {i} unreadable: frame {i} is marked missing", stacklevel=2)
+            if warn:
+                warnings.warn(f"{self.path}: frame {i} unreadable: frame {i} is marked missing", stacklevel=2)
             return Frame(i, i / self.fps, None, None, True)
         rgb = img[..., ::-1]
         W = self.rig.width
