@@ -1,12 +1,14 @@
-"""Stereo calibration on chessboard pairs rendered with a known rig (torchmocap.synth.chessboard)."""
+"""Stereo calibration on chessboard pairs rendered with a known rig (torchmocap.synth.chessboard):
+the rig recovered, rejected pairs, and the zero-baseline and synchronisation checks."""
 import cv2
 import numpy as np
 import pytest
 import torch
 
-from torchmocap.calibration import main
+from torchmocap.calibrate import main
 from torchmocap.geometry import CalibrationError, load_calib
-from torchmocap.geometry.calibration import board_points, calibrate_stereo, find_corners, list_image_pairs
+from torchmocap.geometry.calibration import (SYNC_RATIO, board_points, calibrate_stereo, find_corners,
+                                            list_image_pairs)
 from torchmocap.synth.chessboard import Board, BoardRenderer, random_board_poses, write_board_pairs
 from torchmocap.synth.scene import SceneConfig, make_rig
 
@@ -43,8 +45,10 @@ def test_renderer_puts_corners_where_the_rig_projects_them(rig):
 def test_calibration_recovers_the_rig(boards, rig, capsys):
     out = boards / "calib.yaml"
     pic = boards / "corners.png"
-    assert main([str(boards), "--pattern", "9x6", "--square-mm", "20", "--out", str(out), "--corners", str(pic)]) == 0
-    assert cv2.imread(str(pic)).shape == (3 * 240, 2 * 320 + 4, 3)
+    assert main(["stereo", str(boards), "--pattern", "9x6", "--square-mm", "20", "--out", str(out),
+                 "--corners", str(pic)]) == 0
+    # the first 6 of 12 used pairs, left and right tiles 480 px wide (320 x 240 scaled by 1.5), 4 tiles a row
+    assert cv2.imread(str(pic)).shape == (3 * (30 + 360) + 4 * 6, 4 * 480 + 5 * 6, 3)
     text = capsys.readouterr().out
     assert "RMS reprojection error" in text and "rejected" in text and "099.png" in text
     est = load_calib(out)
@@ -85,7 +89,42 @@ def test_rejected_pairs_and_errors(boards, rig):
 def test_cli_reports_bad_input(tmp_path, capsys):
     (tmp_path / "left").mkdir()
     (tmp_path / "right").mkdir()
-    assert main([str(tmp_path), "--square-mm", "25"]) == 2
+    assert main(["stereo", str(tmp_path), "--square-mm", "25"]) == 2
     assert "left: no images" in capsys.readouterr().err
-    assert main([str(tmp_path / "left"), "--square-mm", "25"]) == 2
+    assert main(["stereo", str(tmp_path / "left"), "--square-mm", "25"]) == 2
     assert "expected a folder with left/ and right/" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def pair_images(boards):
+    pairs = list_image_pairs(boards / "left", boards / "right")[:8]
+    return [cv2.imread(str(a), 0) for a, _ in pairs], [cv2.imread(str(b), 0) for _, b in pairs]
+
+
+def test_k3_is_free_unless_fixed(pair_images):
+    left, right = pair_images
+    free = calibrate_stereo(left, right, (9, 6), 20.0)
+    fixed = calibrate_stereo(left, right, (9, 6), 20.0, fix_k3=True)
+    assert free.rig.left.dist[4] != 0.0 and free.rig.right.dist[4] != 0.0
+    assert fixed.rig.left.dist[4] == 0.0 and fixed.rig.right.dist[4] == 0.0
+    assert free.refined and free.rms_px < 0.2 and free.warnings == []
+
+
+def test_shuffled_pairs_are_unsynchronised(pair_images, rig):
+    left, right = pair_images
+    shuffled = right[1:] + right[:1]  # every right image from another moment
+    with pytest.raises(CalibrationError, match="not synchronised") as exc:
+        calibrate_stereo(left, shuffled, (9, 6), 20.0)
+    assert "--force" in str(exc.value)
+    res = calibrate_stereo(left, shuffled, (9, 6), 20.0, force=True)
+    assert res.rms_held_px > SYNC_RATIO * max(res.rms_left_px, res.rms_right_px)
+    assert not res.refined and len(res.warnings) == 1 and "not synchronised" in res.warnings[0]
+    # synchronised pairs pass the same rule by a wide margin (the renderer's pairs: ~1 x)
+    ok = calibrate_stereo(left, right, (9, 6), 20.0)
+    assert ok.rms_held_px < 2 * max(ok.rms_left_px, ok.rms_right_px)
+
+
+def test_same_images_for_both_cameras(pair_images):
+    left, _ = pair_images
+    with pytest.raises(CalibrationError, match=r"baseline .* the same images for both cameras\?"):
+        calibrate_stereo(left, left, (9, 6), 20.0)
