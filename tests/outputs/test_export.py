@@ -28,15 +28,16 @@ class _Result:  # what RunWriter.write reads of a FrameResult
     state: str
 
 
-def make_run(folder, kind="upper17", subject=None, write_subject=True, seed=0):
-    """A run folder as the tracker writes it, from a smooth random motion within the limits
-    (shoulders swinging past 90 degrees of abduction, the root turning past 180 degrees)."""
+def make_run(folder, kind="upper17", subject=None, write_subject=True, seed=0, n_frames=T):
+    """A run folder as the tracker writes it (``n_frames`` at 25 fps), from a smooth random motion
+    within the limits (shoulders swinging past 90 degrees of abduction, the root turning past 180
+    degrees)."""
     subject = subject or SubjectMeasurements().scaled(1.08)
     model = BodyModel(subject, kind).to(torch.float64)
     g = torch.Generator().manual_seed(seed)
     lo, hi = model.lower, model.upper
     centre = lo + (hi - lo) * torch.rand(model.D, generator=g, dtype=torch.float64)
-    phase = torch.linspace(0, 1, T, dtype=torch.float64)[:, None]
+    phase = torch.linspace(0, 1, n_frames, dtype=torch.float64)[:, None]
     q = centre + 0.25 * (hi - lo).clamp(max=4.0) * torch.sin(2 * np.pi * phase + torch.rand(model.D, generator=g))
     q[:, :3] = torch.tensor([100.0, 200.0, 2500.0]) + 50 * phase
     q[:, model.dof_names.index("left_shoulder_abd")] = 1.2 + 0.8 * phase[:, 0]  # 69 -> 115 deg
@@ -48,7 +49,7 @@ def make_run(folder, kind="upper17", subject=None, write_subject=True, seed=0):
     if write_subject:
         save_subject(subject, folder / "subject.yaml")
     with RunWriter(folder, model.dof_names, model.keypoint_names) as w:
-        for i in range(T):
+        for i in range(n_frames):
             w.write(_Result(i, i / 25.0, q[i], kp[i], 0.9, "tracking" if i > 1 else "init"))
     return q.numpy(), kp.numpy(), model
 
@@ -116,15 +117,16 @@ def test_trc_csv_json_round_trip(tmp_path):
     _, kp, model = make_run(out)
     for fmt in ("trc", "csv", "json"):
         assert main([str(out), "--format", fmt]) == 0
-    names, times, pos, header = read_trc(out / "joints.trc")
+    names, times, pos, header, frames = read_trc(out / "joints.trc")
     assert names == model.keypoint_names
-    assert header["NumFrames"] == str(T) and header["NumMarkers"] == "11" and header["Units"] == "mm"
+    assert header["NumFrames"] == str(T) and header["NumMarkers"] == "11" and header["Units"] == "m"
     assert float(header["DataRate"]) == pytest.approx(25.0)
     lines = (out / "joints.trc").read_text().splitlines()
     assert lines[0].split("\t")[:3] == ["PathFileType", "4", "(X/Y/Z)"]
-    assert lines[4].split("\t")[2:5] == ["X1", "Y1", "Z1"] and lines[6].split("\t")[0] == "1"
+    assert lines[4].split("\t")[2:5] == ["X1", "Y1", "Z1"] and lines[6].split("\t")[0] == "0"
+    np.testing.assert_array_equal(frames, np.arange(T))
     np.testing.assert_allclose(times, np.arange(T) / 25.0, atol=1e-6)
-    np.testing.assert_allclose(pos @ W_OUT_CAMERA.T, kp, atol=1e-3)  # Y up in the file
+    np.testing.assert_allclose(pos * 1000.0 @ W_OUT_CAMERA.T, kp, atol=1e-3)  # metres, Y up in the file
     with open(out / "joints_wide.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == T and rows[2]["state"] == "tracking"

@@ -14,6 +14,15 @@ signs by axis direction); the local rotations are computed from the model's link
 (``R_parent^T R_child``) and decomposed, so the file is exact for any chain. The rest pose (all
 channels zero) is the model's zero configuration: upright, arms hanging. Frame: Y up
 (:data:`torchmocap.outputs.frames.W_OUT_CAMERA`), mm unless ``units`` says otherwise.
+
+What is ours and what is a package's: the file is serialised by the maintained ``pybvh``
+package (its ``Bvh`` of nodes, root positions and per-joint Euler angles in each joint's own
+channel order, written as given). Ours is what no BVH package has: the hierarchy built from the
+body model (names, offsets from the subject, channel orders from the DOF axes) and the
+rotations, decomposed per frame into Euler angles that stay continuous through +-180 degrees
+(:func:`torchmocap.geometry.rotations.continuous_euler`) so that each channel is the DOF angle
+itself. (bvhio writes from quaternions, decomposing each frame on its own, so a turn past 180
+degrees would jump by 360 and the channels would no longer be the DOF angles.)
 """
 
 from __future__ import annotations
@@ -30,24 +39,53 @@ from torchmocap.outputs.errors import ExportError
 from torchmocap.outputs.frames import UNIT_SCALE, W_OUT_CAMERA
 from torchmocap.outputs.reader import Run
 
-__all__ = ["write_bvh", "bvh_joint_map"]
+__all__ = ["write_bvh", "bvh_joint_map", "check_model", "filled_dofs"]
+
+
+def filled_dofs(q: np.ndarray) -> tuple[np.ndarray, int]:
+    """``(q [T, D], filled)``: the DOFs with the rows that have no estimate (any non-finite
+    value: ``searching``, ``missing``) filled, as BVH has no missing frames: interpolated
+    linearly between the nearest rows with one before and after, held before the first and
+    after the last; ``filled`` is how many rows were.
+
+    Raises:
+        ExportError: no row has an estimate.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    valid = np.isfinite(q).all(axis=1)
+    if not valid.any():
+        raise ExportError("no frame of the run has an estimate (every frame searching or missing): nothing to export")
+    rows = np.arange(len(q))
+    prev = np.maximum.accumulate(np.where(valid, rows, -1))  # the last valid row at or before each row
+    nxt = np.minimum.accumulate(np.where(valid, rows, len(q))[::-1])[::-1]  # the first at or after
+    prev = np.where(prev < 0, nxt, prev)
+    nxt = np.where(nxt >= len(q), prev, nxt)
+    w = np.where(nxt > prev, (rows - prev) / np.maximum(nxt - prev, 1), 0.0)[:, None]
+    return (1 - w) * q[prev] + w * q[nxt], int((~valid).sum())
 
 
 def _forward(run: Run, model=None):
     """(link rotations [T, L, 3, 3], link origins [T, L, 3] mm, key points [T, K, 3] mm) in the
-    camera frame (float64), plus the model; warns when the key points differ from joints.csv."""
+    camera frame (float64), plus the model; rows without an estimate filled (:func:`filled_dofs`)."""
     model = model or run.model()
     with torch.no_grad():
-        pose = model(torch.as_tensor(run.q, dtype=torch.float64))
+        pose = model(torch.as_tensor(filled_dofs(run.q)[0], dtype=torch.float64))
     R = pose.link_poses[..., :3, :3].numpy()
     t = pose.link_poses[..., :3, 3].numpy()
-    kp = pose.keypoints_mm.numpy()
+    return R, t, pose.keypoints_mm.numpy(), model
+
+
+def check_model(run: Run, model=None, keypoints_mm: np.ndarray | None = None) -> float:
+    """The largest distance (mm) between the key points of the run's body model (with its
+    subject) on its DOFs (``keypoints_mm [T, K, 3]`` when already computed) and joints.csv;
+    warns when it is over 1 mm (the wrong subject)."""
+    kp = keypoints_mm if keypoints_mm is not None else _forward(run, model)[2]
     err = np.abs(kp - run.joints_mm)
     worst = float(np.nanmax(err)) if np.isfinite(err).any() else 0.0
     if worst > 1.0:
         warnings.warn(f"{run.folder}: the body model with the subject {run.subject_source} is up to {worst:.1f} mm "
                       f"away from joints.csv: give the run's subject.yaml with --subject", stacklevel=3)
-    return R, t, kp, model
+    return worst
 
 
 @dataclass
@@ -144,45 +182,40 @@ def bvh_joint_map(model) -> dict[str, str]:
     return out
 
 
-def _hierarchy(nodes: list[_Node], scale: float) -> list[str]:
-    """The HIERARCHY section's lines (offsets in the output frame, times ``scale``)."""
+def _pybvh_nodes(nodes: list[_Node], scale: float) -> list:
+    """The hierarchy as pybvh nodes (same depth-first order; offsets in the output frame, times
+    ``scale``; the root's offset is zero, its position channels hold its whole position)."""
+    import pybvh.bvhnode as bn  # pybvh (the BVH serialisation) takes ~0.2 s to import: only on export
+
     W = W_OUT_CAMERA
-    lines = ["HIERARCHY"]
-
-    def emit(idx: int, depth: int):
-        n = nodes[idx]
-        pad = "\t" * depth
-        off = (n.rest_mm - (nodes[n.parent].rest_mm if n.parent >= 0 else 0.0)) @ W.T * scale
-        if n.parent < 0:
-            off = np.zeros(3)  # the root's position channels hold its whole position
-        if n.kind == "end":
-            lines.extend([f"{pad}End Site", f"{pad}{{", f"{pad}\tOFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}",
-                          f"{pad}}}"])
-            return
-        lines.append(f"{pad}{'ROOT' if n.kind == 'root' else 'JOINT'} {n.name}")
-        lines.append(f"{pad}{{")
-        lines.append(f"{pad}\tOFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
-        rot = " ".join(f"{a}rotation" for a in n.order)
+    out: list = []
+    for n in nodes:
+        off = (n.rest_mm - nodes[n.parent].rest_mm) @ W.T * scale if n.parent >= 0 else np.zeros(3)
+        parent = out[n.parent] if n.parent >= 0 else None
         if n.kind == "root":
-            lines.append(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition {rot}")
+            node = bn.BvhRoot(n.name, off, pos_channels="XYZ", rot_channels=n.order)
+        elif n.kind == "end":
+            node = bn.BvhEndSite(f"{nodes[n.parent].name}_EndSite", off, parent)
         else:
-            lines.append(f"{pad}\tCHANNELS 3 {rot}")
-        for k, c in enumerate(nodes):
-            if c.parent == idx:
-                emit(k, depth + 1)
-        lines.append(f"{pad}}}")
-
-    emit(0, 0)
-    return lines
+            node = bn.BvhJoint(n.name, off, rot_channels=n.order, parent=parent)
+        if parent is not None:
+            parent.children = parent.children + [node]
+        out.append(node)
+    return out
 
 
-def write_bvh(run: Run, path, units: str = "mm", fps: float | None = None) -> Path:
+def write_bvh(run: Run, path, units: str = "mm", fps: float | None = None, check: bool = True) -> Path:
     """Write the run's motion as BVH (see the module docstring); ``units`` one of
-    :data:`~torchmocap.outputs.frames.UNIT_SCALE`, ``fps`` default the run's. Returns the path."""
+    :data:`~torchmocap.outputs.frames.UNIT_SCALE`, ``fps`` default the run's; ``check``: warn
+    (:func:`check_model`) when the model does not reproduce the run's key points (off for a
+    smoothed run, whose DOFs and key points are filtered apart; check the raw run instead).
+    Returns the path."""
     if units not in UNIT_SCALE:
         raise ExportError(f"--units must be one of {', '.join(UNIT_SCALE)}, got {units!r}")
     scale = UNIT_SCALE[units]
-    R, t, _, model = _forward(run)
+    R, t, kp, model = _forward(run)
+    if check:
+        check_model(run, model, kp)
     with torch.no_grad():
         rest = model(torch.zeros(1, model.D, dtype=torch.float64))
     rest_R = rest.link_poses[0, :, :3, :3].numpy()
@@ -192,26 +225,24 @@ def write_bvh(run: Run, path, units: str = "mm", fps: float | None = None) -> Pa
     # G_l = W R_l (W R_rest_l)^T: each link's rotation relative to its rest, in the output frame
     G = W @ R @ np.swapaxes(W @ rest_R, -1, -2)  # [T, L, 3, 3]
     T = R.shape[0]
-    columns = []
+    angles = []  # per joint (not End Sites), [T, 3] rad in its channel order
     for n in nodes:
         if n.kind == "end":
             continue
         if n.kind == "fixed":
-            columns.append(np.zeros((T, 3)))
-            continue
-        if n.kind == "root":
-            local = G[:, n.link]
-            columns.append((t[:, n.link] @ W.T) * scale)
+            angles.append(np.zeros((T, 3)))
+        elif n.kind == "root":
+            angles.append(continuous_euler(G[:, n.link], n.order))
         else:
             local = np.swapaxes(G[:, nodes[n.parent].link], -1, -2) @ G[:, n.link]
-        columns.append(np.degrees(continuous_euler(local, n.order)))
-    motion = np.concatenate(columns, axis=1)
+            angles.append(continuous_euler(local, n.order))
+    import pybvh  # as above: only on export
 
-    lines = _hierarchy(nodes, scale)
     rate = float(fps) if fps else run.fps
-    lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / rate:.8f}"]
-    lines += [" ".join(f"{v:.6f}" for v in row) for row in motion]
+    bvh = pybvh.Bvh(_pybvh_nodes(nodes, scale), root_pos=(t[:, nodes[0].link] @ W.T) * scale,
+                    joint_angles=np.stack(angles, axis=1), frame_time=1.0 / rate, world_up="+y",
+                    warn_on_disagreement=False)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines) + "\n")
+    pybvh.write_bvh_file(bvh, path)
     return path

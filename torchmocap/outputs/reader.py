@@ -4,10 +4,16 @@ docs/formats.md §4).
 A run folder holds ``poses.csv`` (frame,time_s,<dof names>,confidence,state), ``joints.csv``
 (frame,joint,x_mm,y_mm,z_mm; left camera frame), ``summary.json`` and ``config.yaml`` (the body
 model). :func:`load_run` reads all of it into a :class:`Run`; :func:`read_poses` and
-:func:`read_joints` read one file each. The subject's measurements come from ``subject_path``,
-else ``OUT/subject.yaml``, else the ``subject.yaml`` of the sequence named in
-``OUT/summary.json``, else they are measured from ``joints.csv`` (bone lengths are constant in a
-run; :func:`measured_subject`).
+:func:`read_joints` read one file each. The subject's measurements come from the first of
+(:func:`subject_candidates`):
+
+1. ``subject_path`` (``--subject``; an error when that file does not exist),
+2. ``OUT/subject.yaml`` (what ``track`` used, written beside its outputs),
+3. the ``subject.yaml`` of the sequence named in ``OUT/summary.json``,
+4. else the bone lengths measured from ``joints.csv`` (they are constant in a run;
+   :func:`measured_subject`), the other measurements at their defaults.
+
+:attr:`Run.subject_source` says which one was used.
 """
 
 from __future__ import annotations
@@ -26,7 +32,8 @@ from torchmocap.outputs.errors import ExportError
 from torchmocap.schema import ConfigError
 from torchmocap.tracking.config import load_config
 
-__all__ = ["Run", "Poses", "load_run", "read_poses", "read_joints", "measured_subject"]
+__all__ = ["Run", "Poses", "load_run", "read_poses", "read_joints", "measured_subject", "subject_candidates",
+           "read_truth_poses"]
 
 
 @dataclass
@@ -41,7 +48,7 @@ class Run:
         joint_names: the K key point names of joints.csv, in the model's order.
         joints_mm: ``[T, K, 3]`` left camera frame (NaN where absent).
         config: the run's TrackConfig; subject: its SubjectMeasurements; subject_source: where
-            they came from (a path, or "measured from joints.csv").
+            they came from (a path and which candidate it was, or "measured from joints.csv").
     """
 
     folder: Path
@@ -59,13 +66,27 @@ class Run:
 
     @property
     def fps(self) -> float:
-        """Frames per second over the whole run's time span (30 when there is one frame); the
-        span, not one rounded time step, keeps the rate exact to the written 1 us precision."""
+        """Frames per second over the whole run's time span (30 when there is one frame): the
+        span, not one time step, and then the roundest number within what the times' 1 us
+        precision allows (30 from 5 frames at 0.033333 s, 29.97003 from 300 NTSC frames)."""
         if len(self.time_s) < 2:
             return 30.0
-        steps = np.diff(self.frames)
+        steps = float(np.sum(np.diff(self.frames)))
         span = float(self.time_s[-1] - self.time_s[0])
-        return round(float(np.sum(steps)) / span, 6) if span > 0 else 30.0  # times are written to 1 us
+        if span <= 0:
+            return 30.0
+        fps = steps / span
+        tolerance = fps * 1e-6 / span  # each time is rounded to 0.5 us: the span to 1 us
+        for decimals in range(7):
+            if abs(round(fps, decimals) - fps) <= tolerance:
+                return round(fps, decimals)
+        return round(fps, 6)
+
+    @property
+    def angle_columns(self) -> np.ndarray:
+        """``[D]`` bool: which DOF columns are angles (revolute, rad); the others are root
+        translations (mm)."""
+        return np.array([d.kind != "prismatic" for d in SKELETONS[self.config.body.kind].dofs], dtype=bool)
 
     def model(self) -> BodyModel:
         """The run's BodyModel in float64 (for exact exports)."""
@@ -113,7 +134,7 @@ def read_poses(path) -> Poses:
         try:
             frames.append(int(row[0]))
             times.append(float(row[1]))
-            q.append([float(v) for v in row[2:ci]])
+            q.append([float(v) if v else np.nan for v in row[2:ci]])  # empty: no estimate
             conf.append(float(row[ci]))
         except ValueError:
             raise ExportError(f"{path}: line {line} is not a number where one is expected") from None
@@ -146,10 +167,41 @@ def read_joints(path, frames: np.ndarray, names: list[str]) -> np.ndarray:
             try:
                 i, j = row_of.get(int(row["frame"])), col.get(row["joint"])
                 if i is not None and j is not None:
-                    out[i, j] = (float(row["x_mm"]), float(row["y_mm"]), float(row["z_mm"]))
+                    out[i, j] = [float(row[k]) if row[k] else np.nan for k in ("x_mm", "y_mm", "z_mm")]
             except (TypeError, ValueError):
                 raise ExportError(f"{path}: line {line} is malformed") from None
     return out
+
+
+def read_truth_poses(seq) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """``(dof names, frames [T], q [T, D])`` of a sequence's ``SEQ/truth/poses.csv``
+    (docs/formats.md §1.6: ``frame``, an optional ``time_s``, then DOF columns; empty: NaN).
+
+    Raises:
+        ExportError: the file is missing, empty, has no ``frame`` column first, or a field that
+            is not a number.
+    """
+    path = Path(seq) / "truth" / "poses.csv"
+    if not path.is_file():
+        raise ExportError(f"{path}: no truth poses (SEQ/truth/poses.csv)")
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.reader(fh) if r]
+    if not rows or rows[0][0] != "frame":
+        raise ExportError(f"{path}: expected the header frame,[time_s,]<dof names>")
+    skip = 2 if rows[0][1:2] == ["time_s"] else 1
+    names = rows[0][skip:]
+    frames, q = [], []
+    for line, row in enumerate(rows[1:], start=2):
+        if len(row) != len(rows[0]):
+            raise ExportError(f"{path}: line {line} has {len(row)} fields, the header {len(rows[0])}")
+        try:
+            frames.append(int(row[0]))
+            q.append([float(v) if v.strip() else np.nan for v in row[skip:]])
+        except ValueError:
+            raise ExportError(f"{path}: line {line} is not a number where one is expected") from None
+    if not frames:
+        raise ExportError(f"{path}: no frames")
+    return names, np.asarray(frames), np.asarray(q, dtype=np.float64).reshape(len(frames), len(names))
 
 
 def measured_subject(names: list[str], joints: np.ndarray) -> SubjectMeasurements:
@@ -180,20 +232,22 @@ def measured_subject(names: list[str], joints: np.ndarray) -> SubjectMeasurement
     return SubjectMeasurements(**{k: v for k, v in values.items() if v is not None and v > 0 and k in known})
 
 
-def _subject_candidates(folder: Path, subject_path) -> list[Path]:
-    """Where the subject's measurements may be, in order (see the module docstring)."""
+def subject_candidates(folder, subject_path=None) -> list[tuple[Path, str]]:
+    """``[(path, what it is), ...]``: where the subject's measurements of the run ``folder`` may
+    be, in the order they are tried (see the module docstring)."""
+    folder = Path(folder)
     candidates = []
     if subject_path is not None:
-        candidates.append(Path(subject_path))
-    candidates.append(folder / "subject.yaml")
+        candidates.append((Path(subject_path), "--subject"))
+    candidates.append((folder / "subject.yaml", "the run's own"))
     summary = folder / "summary.json"
     if summary.is_file():
         try:
             seq = json.loads(summary.read_text()).get("sequence")
-            if seq:
-                candidates.append(Path(seq) / "subject.yaml")
-        except (json.JSONDecodeError, AttributeError):
-            pass
+        except (json.JSONDecodeError, AttributeError, OSError):
+            seq = None
+        if isinstance(seq, str) and seq:
+            candidates.append((Path(seq) / "subject.yaml", "the sequence's, named in summary.json"))
     return candidates
 
 
@@ -221,17 +275,20 @@ def load_run(folder, subject_path=None) -> Run:
                           f"model '{cfg.body.kind}' of {cfg_path} ({','.join(want)})")
     joint_names = [k.name for k in spec.keypoints]
     joints = read_joints(folder / "joints.csv", poses.frames, joint_names)
-    subject, source = None, "measured from joints.csv"
-    for i, path in enumerate(_subject_candidates(folder, subject_path)):
+    subject, source = None, None
+    candidates = subject_candidates(folder, subject_path)
+    for i, (path, what) in enumerate(candidates):
         if path.is_file():
             try:
-                subject, source = load_subject(path), str(path)
+                subject, source = load_subject(path), f"{path} ({what})"
             except SubjectError as exc:
                 raise ExportError(str(exc)) from None
             break
         if i == 0 and subject_path is not None:
-            raise ExportError(f"{path}: subject file not found")
+            raise ExportError(f"{path}: subject file not found (--subject)")
     if subject is None:
         subject = measured_subject(joint_names, joints)
+        source = ("bone lengths measured from joints.csv, the rest defaults (no "
+                  + ", no ".join(str(p) for p, _ in candidates) + ")")
     return Run(folder, poses.frames, poses.time_s, poses.dof_names, poses.q, poses.confidence, poses.state,
                joint_names, joints, cfg, subject, source)
