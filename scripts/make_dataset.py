@@ -3,8 +3,12 @@
 
     python scripts/make_dataset.py --motion procedural:wave --scene cluttered --seconds 10 \
         --seed 1 --out data/wave_cluttered --contact-sheet
-    python scripts/make_dataset.py --motion /path/to/mocap/cmu_002_05.bvh --scene hard \
-        --seconds 8 --seed 2 --out data/punch_hard --size 640x480 --fps 60
+    python scripts/make_dataset.py --motion cmu_002_05 --scene hard \
+        --seconds 4 --seed 2 --out data/punch_hard --size 640x480 --fps 60
+
+--motion takes procedural:NAME, a .bvh path, or a clip name (cmu_002_05) looked up in the mocap
+folder: --mocap-dir, else $TORCHMOCAP_MOCAP_DIR, else the CMU clips packaged with torchmocap
+(torchmocap.synth.mocap_data).
 
 Writes SEQ/calib.yaml, SEQ/left/*.png, SEQ/right/*.png, SEQ/subject.yaml, SEQ/meta.yaml (every
 scene setting: the same --seed regenerates identical files), SEQ/truth/{joints,poses,rig}.csv,
@@ -19,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from torchmocap.synth.mocap_data import find_clip  # noqa: E402
 from torchmocap.synth.scene import SCENE_LEVELS, make_scene  # noqa: E402
 
 
@@ -32,11 +37,23 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def resolve_motion(spec: str, mocap_dir=None) -> str:
+    """``spec`` as :func:`~torchmocap.synth.motion.load_motion` takes it: procedural:NAME and
+    paths as they are; a bare clip name (no folder, no such file) -> its file in the mocap
+    folder (:func:`torchmocap.synth.mocap_data.find_clip`)."""
+    if spec.startswith("procedural:") or Path(spec).exists() or Path(spec).name != spec:
+        return spec
+    return str(find_clip(spec, mocap_dir))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--motion", required=True, help="a .bvh file or procedural:NAME "
-                   "(wave, punch, reach, arm_circles, turn)")
+    p.add_argument("--motion", required=True, help="procedural:NAME (wave, punch, reach, arm_circles, turn), "
+                   "a .bvh file, or a clip name of the mocap folder (e.g. cmu_002_05)")
+    p.add_argument("--mocap-dir", type=Path, default=None,
+                   help="folder of .bvh clips for --motion NAME "
+                   "(default $TORCHMOCAP_MOCAP_DIR, else the packaged clips)")
     p.add_argument("--scene", default="clean", choices=SCENE_LEVELS, help="scene level (default clean)")
     p.add_argument("--seconds", type=float, default=10.0, help="clip length (BVH: at most the clip)")
     p.add_argument("--seed", type=int, default=0, help="scene seed (clutter, distractors, noise, rig path)")
@@ -66,7 +83,8 @@ def main(argv=None) -> int:
             print(f"  frame {i + 1}/{n}", flush=True)
 
     try:
-        out = make_scene(args.motion, args.scene, args.seconds, args.seed, args.out, w, h, args.fps,
+        motion = resolve_motion(args.motion, args.mocap_dir)
+        out = make_scene(motion, args.scene, args.seconds, args.seed, args.out, w, h, args.fps,
                          motion_seed=args.motion_seed, progress=progress,
                          contact_sheet_frames=args.sheet_frames if args.contact_sheet else 0)
     except (ValueError, FileNotFoundError) as exc:

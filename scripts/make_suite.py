@@ -1,13 +1,14 @@
 #!/usr/bin/env python
 """Write the standard synthetic benchmark suite in one call.
 
-    python scripts/make_suite.py --mocap-dir /path/to/mocap --out suite
+    python scripts/make_suite.py --out suite              # the packaged CMU clips (or $TORCHMOCAP_MOCAP_DIR)
     python scripts/make_suite.py --mocap-dir /path/to/mocap --out suite --levels clean,hard --seconds 6
 
-Every ``*.bvh`` in --mocap-dir plus every procedural motion, times every level in --levels,
-each with a fixed seed derived from its name (so the suite regenerates identically), each
-sequence folder with a contact sheet. SUITE/suite.yaml lists the sequences (name, motion,
-level, seed, frames). An existing complete sequence is kept unless --overwrite.
+Every ``*.bvh`` in --mocap-dir (default: ``torchmocap.synth.mocap_data.mocap_folder()``) plus
+every procedural motion, times every level in --levels, each with a fixed seed derived from its
+name (so the suite regenerates identically), each sequence folder with a contact sheet.
+SUITE/suite.yaml lists the sequences (name, motion, level, seed, frames). An existing complete
+sequence is kept unless --overwrite.
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from torchmocap.synth.mocap_data import mocap_folder  # noqa: E402
 from torchmocap.synth.motion import list_procedural  # noqa: E402
 from torchmocap.synth.scene import SCENE_LEVELS, SceneConfig, load_scene_motion, make_scene  # noqa: E402
 
@@ -45,7 +47,8 @@ def suite_entries(mocap_dir: Path | None, levels, procedural=None):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--mocap-dir", type=Path, default=None, help="folder of .bvh files (optional)")
+    p.add_argument("--mocap-dir", type=Path, default=None,
+                   help="folder of .bvh files (default $TORCHMOCAP_MOCAP_DIR, else the packaged CMU clips)")
     p.add_argument("--out", required=True, type=Path, help="suite folder")
     p.add_argument("--levels", default=",".join(SCENE_LEVELS), help="comma-separated scene levels")
     p.add_argument("--seconds", type=float, default=10.0, help="clip length (BVH: at most the clip)")
@@ -59,8 +62,10 @@ def main(argv=None) -> int:
     if bad:
         print(f"error: unknown level(s) {', '.join(bad)} (known: {', '.join(SCENE_LEVELS)})", file=sys.stderr)
         return 2
-    if args.mocap_dir is not None and not args.mocap_dir.is_dir():
-        print(f"error: {args.mocap_dir}: no such folder", file=sys.stderr)
+    try:
+        args.mocap_dir = mocap_folder(args.mocap_dir)
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     procedural = None if args.procedural is None else [s.strip() for s in args.procedural.split(",") if s.strip()]
     entries = suite_entries(args.mocap_dir, levels, procedural)

@@ -6,6 +6,7 @@ import pytest
 
 from conftest import mocap_dir
 from torchmocap.synth.bvh import BvhError, load_bvh, parse_bvh
+from torchmocap.synth.mocap_data import PACKAGED_MOCAP
 
 REF_BVH = """HIERARCHY
 ROOT root
@@ -159,12 +160,9 @@ def naive_fk_frame(m, row):
 
 def test_vectorised_fk_equals_naive_fk_on_a_real_file():
     d = mocap_dir()
-    if d is None:
-        pytest.skip("mocap folder ../shared/data/mocap (or TORCHMOCAP_MOCAP_DIR) not present")
     for name in ("cmu_002_03.bvh", "cmu_131_01_native31.bvh", "cmu_61_01_salsa_follow.bvh"):
-        if not (d / name).is_file():
-            continue
-        m = load_bvh(d / name)
+        path = d / name if (d / name).is_file() else PACKAGED_MOCAP / name  # one file of each family
+        m = load_bvh(path)
         idx = np.linspace(0, m.n_frames - 1, 4).astype(int)
         P = m.select_frames(idx).global_positions()
         for k, t in enumerate(idx):

@@ -9,6 +9,7 @@ from conftest import mocap_dir
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.synth import procedural as proc
 from torchmocap.synth.bvh import load_bvh, parse_bvh
+from torchmocap.synth.mocap_data import PACKAGED_MOCAP, find_clip
 from torchmocap.synth.motion import (FAMILIES, JOINT_NAMES, Motion, RetargetError, detect_family,
                                      fit_body_model, horizontal_travel_mm, initial_guess, list_procedural,
                                      load_motion, map_bvh, procedural_motion, remove_travel,
@@ -17,10 +18,7 @@ from torchmocap.synth.motion import (FAMILIES, JOINT_NAMES, Motion, RetargetErro
 
 @pytest.fixture(scope="module")
 def mocap():
-    d = mocap_dir()
-    if d is None:
-        pytest.skip("mocap folder ../shared/data/mocap (or TORCHMOCAP_MOCAP_DIR) not present")
-    return d
+    return mocap_dir()
 
 
 @pytest.fixture(scope="module")
@@ -233,8 +231,8 @@ def test_ik_handles_yaw_across_pi(model):
 def test_bvh_retarget_residual_and_motion_fields(mocap):
     path = mocap / "cmu_002_05.bvh"
     if not path.is_file():
-        path = sorted(mocap.glob("*.bvh"))[0]
-    m = load_motion(str(path), fps=15, seconds=2.0, start_s=4.0)
+        path = find_clip("cmu_002_05", PACKAGED_MOCAP)  # the packaged clip (4 s of the punches)
+    m = load_motion(str(path), fps=15, seconds=2.0, start_s=2.0)
     assert isinstance(m, Motion) and m.source == str(path)
     assert m.q.shape == (30, 17) and m.fps == 15 and m.n_frames == 30
     assert m.keypoints_mm.shape == (30, 11, 3) and m.head_axes.shape == (30, 3, 3)

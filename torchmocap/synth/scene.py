@@ -16,9 +16,11 @@ import csv
 from dataclasses import asdict
 import io
 from pathlib import Path
+import sys
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 import yaml
 
 from torchmocap.body import save_subject
@@ -28,7 +30,7 @@ from torchmocap.synth.scene_build import Scene, build_scene, load_scene_motion
 from torchmocap.synth.scene_config import SCENE_LEVELS, SceneConfig, make_rig
 
 __all__ = ["SCENE_LEVELS", "SceneConfig", "Scene", "make_scene", "build_scene", "make_rig", "load_scene_motion",
-           "contact_sheet", "RENDERER_VERSION"]
+           "contact_sheet", "scene_is_current", "RENDERER_VERSION"]
 
 RENDERER_VERSION = "raycast-1"
 """Written to ``meta.yaml``; changes when the renderer's images change."""
@@ -91,7 +93,8 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
         out_dir: the sequence folder (created; existing frame files are replaced).
         motion: a preloaded Motion for ``motion_spec`` (skips loading; must match fps).
         contact_sheet_frames: when > 0, also write ``contact_sheet.png`` with that many frames.
-        progress: optional callable ``(frame_index, num_frames)``.
+        progress: optional callable ``(frame_index, num_frames)``, or True for a progress bar
+            (tqdm, on stderr) over the frames.
         config: a complete :class:`SceneConfig` (e.g. ``SceneConfig.from_dict(meta["scene"])``
             to regenerate a folder); then level, seconds, seed, width, height, fps and
             overrides are ignored.
@@ -123,14 +126,21 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
     if contact_sheet_frames > 0:
         sheet_idx = {int(round(v)) for v in np.linspace(0, n - 1, min(contact_sheet_frames, n))}
     sheet = []
-    for i in range(n):
-        left, right = scene.render_frame(i)
-        cv2.imwrite(str(out / "left" / f"{i:06d}.png"), left[..., ::-1])
-        cv2.imwrite(str(out / "right" / f"{i:06d}.png"), right[..., ::-1])
-        if i in sheet_idx:
-            sheet.append((i, left, right))
-        if progress is not None:
-            progress(i, n)
+    bar = tqdm(total=n, unit="frame", desc=f"rendering {out.name}", file=sys.stderr) if progress is True else None
+    try:
+        for i in range(n):
+            left, right = scene.render_frame(i)
+            cv2.imwrite(str(out / "left" / f"{i:06d}.png"), left[..., ::-1])
+            cv2.imwrite(str(out / "right" / f"{i:06d}.png"), right[..., ::-1])
+            if i in sheet_idx:
+                sheet.append((i, left, right))
+            if bar is not None:
+                bar.update(1)
+            elif progress is not None:
+                progress(i, n)
+    finally:
+        if bar is not None:
+            bar.close()
     # ground truth
     names = list(JOINT_NAMES)
     buf = io.StringIO()
@@ -182,3 +192,23 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
         contact_sheet(sheet, out / "contact_sheet.png",
                       f"{Path(str(motion_spec)).name} | {cfg.level} | seed {cfg.seed} | {cfg.width}x{cfg.height} @ {cfg.fps:g} Hz")
     return out
+
+
+def scene_is_current(folder, motion_spec, level: str = "clean", seconds: float = 10.0, seed: int = 0,
+                     width: int = 320, height: int = 240, fps: float = 30.0) -> bool:
+    """True when ``folder`` holds a complete scene that :func:`make_scene` would write with these
+    arguments now: ``meta.yaml`` (written last) of this renderer version, motion spec and scene
+    settings, and every frame of both views. (A folder from an aborted run has no ``meta.yaml``.)"""
+    folder = Path(folder)
+    try:
+        meta = yaml.safe_load((folder / "meta.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return False
+    if not isinstance(meta, dict) or meta.get("renderer") != RENDERER_VERSION:
+        return False
+    cfg = SceneConfig.for_level(level, width=int(width), height=int(height), fps=float(fps), seconds=float(seconds),
+                                seed=int(seed))
+    want = yaml.safe_load(yaml.safe_dump(_plain(cfg.to_dict()), sort_keys=False))
+    n = meta.get("num_frames")
+    return ((meta.get("source_motion") or {}).get("spec") == str(motion_spec) and meta.get("scene") == want
+            and isinstance(n, int) and all(len(list((folder / side).glob("*.png"))) == n for side in ("left", "right")))
