@@ -5,8 +5,9 @@
 # by size, aspect and epipolar geometry, triangulated from their centroids and labelled over
 # the whole image every frame. Nothing of ours: no hand-blob proposal, no upright prior, no
 # learned colours, no local blob search, no skin background, no shirt attachment, no start-up
-# search phase and no first guess (the cloud starts spread over the field of view, as the
-# paper's Fig. 8 shows it finding the person by itself), no loss detection.
+# search phase, no first guess and no wait for a person in view (the cloud starts spread over
+# the field of view, as the paper's Fig. 8 shows it finding the person by itself), no loss
+# detection.
 # The colour intervals are the configured defaults: give your own (python -m torchmocap.colors).
 body:
   kind: upper17
@@ -75,6 +76,7 @@ tracker:
   reference_fps: 30.0
   noise_scale: 1.0
   init_frames: 0
+  init_needs_person: false
   init_amplification: 2.0
   init_annealing_layers: 3
   init_anchor: view

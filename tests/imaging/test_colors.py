@@ -93,3 +93,25 @@ def test_errors_and_intervals(tmp_path, capsys):
     h_min, h_max, s_min, s_max, i_min, i_max = interval_from_samples(samples)
     assert h_min == pytest.approx(347.0) and h_max == pytest.approx(13.0)
     assert (s_min, s_max) == (0.44, 0.56)
+
+
+def test_shirt_candidates_rank_the_regions_and_learn_skin_beside_each(scene):
+    """A red patch larger than the person's blue shirt pasted near the centre: the person's blue
+    shirt is still a candidate (its interval contains the true hue), and so is the colours
+    tool's choice; a grey image has none."""
+    from torchmocap.imaging.colors import shirt_candidates
+
+    rgb = open_sequence(scene)[0].left.copy()
+    shirt_px = _truth_masks(scene, rgb)[0].sum()
+    side = int(np.ceil(np.sqrt(1.5 * shirt_px)))
+    rgb[5:5 + side, 8:8 + side] = (200, 40, 40)  # top-left, in the central rows
+    hues = [c.shirt_hsi[:2] for c in shirt_candidates(rgb)]
+
+    def contains(iv, hue):
+        return (iv[0] <= hue <= iv[1]) if iv[0] <= iv[1] else (hue >= iv[0] or hue <= iv[1])
+
+    blue = colorsys.rgb_to_hsv(30 / 255, 70 / 255, 200 / 255)[0] * 360
+    assert any(contains(iv, blue) for iv in hues), hues  # the person's shirt is a candidate
+    assert learn_colors(rgb).shirt_hsi[:2] in hues  # the colours tool's choice is among them
+    with pytest.raises(ColorError):
+        shirt_candidates(np.full((120, 160, 3), 128, np.uint8))  # grey: no saturated colour

@@ -71,8 +71,8 @@ def test_one_sequence_reproduces_the_tracker(scenes, amplified):
         a = serial.step(left, right, f.index, f.time_s)
         (b,) = batch.step([(left, right)], f.index, f.time_s)
         assert (a.state, a.index) == (b.state, b.index)
-        torch.testing.assert_close(b.q, a.q, rtol=0, atol=1e-5)
-        torch.testing.assert_close(b.keypoints_mm, a.keypoints_mm, rtol=0, atol=1e-3)
+        torch.testing.assert_close(b.q, a.q, rtol=0, atol=1e-5, equal_nan=True)  # NaN: no estimate
+        torch.testing.assert_close(b.keypoints_mm, a.keypoints_mm, rtol=0, atol=1e-3, equal_nan=True)
         assert b.confidence == pytest.approx(a.confidence, abs=1e-5)
         assert torch.equal(a.blobs.present, b.blobs.present)
     assert a.state == "tracking"
@@ -121,12 +121,13 @@ def test_rows_in_different_phases_and_lengths(scenes):
     q_before = batch.q[2].clone()
     f = frames[4]
     out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
-    assert [r.state if r else None for r in out] == ["tracking", "init", None]
+    assert out[0].state == "tracking" and out[2] is None
+    assert out[1].has_estimate and out[1].state == ("tracking" if out[1].confidence >= 0.2 else "searching")
     assert batch.trackers[1].state.frames_since_init == 1 and batch.trackers[0].state.frames_since_init == 5
     assert torch.equal(batch.q[2], q_before)  # the ended row did not move
     for f in frames[5:7]:
         out = batch.step([(f.left, f.right), (f.left, f.right), None], f.index)
-    assert out[1].state == "init" and out[0].state == "tracking"
+    assert out[1].state in ("searching", "tracking") and out[0].state == "tracking"  # start-up: never lost
     assert batch.trackers[1].state.q is not None and batch.trackers[1].state.log_w is not None
     assert np.isfinite(out[1].keypoints_mm.numpy()).all()
 

@@ -17,6 +17,7 @@ def test_default_preset_equals_defaults():
     ("paper_exact.yaml", {  # the paper as published: every addition of ours off
         ("imaging", "skin_opening_px"): 1, ("blobs", "row_edge_disparity"): False, ("blobs", "drop_border_blobs"): False,
         ("filter", "estimate"): "weighted_mean", ("tracker", "init_frames"): 0, ("tracker", "init_anchor"): "view",
+        ("tracker", "init_needs_person"): False,
         ("tracker", "lost_confidence"): 0.0, ("tracker", "hand_proposal_fraction"): 0.0,
         ("tracker", "upright_sigma_rad"): 0.0, ("tracker", "learn_colors"): False,
         ("blob_search", "local_search"): False, ("blob_search", "skin_background"): False,

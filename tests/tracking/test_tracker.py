@@ -29,8 +29,10 @@ def test_tracker_initialises_itself_and_converges(scene):
     results = list(tracker.run(seq.frames()))
     est = np.stack([r.keypoints_mm.numpy() for r in results])
     err = per_frame_error_mm(est, seq.truth_joints_mm)
-    # no pose given: the first estimate comes from the particle cloud around the face blob
-    assert results[0].state == "init"
+    # no pose given: the first estimate comes from the particle cloud around the shirt, on the first frame
+    assert results[0].has_estimate and results[0].state in ("searching", "tracking")
+    assert all(r.state == ("tracking" if r.confidence >= 0.2 else "searching" if i < 20 else "lost")
+               for i, r in enumerate(results))
     # seeds 0-2 gave medians of 60-65 mm over frames 10-44 (first frame: 210-250 mm)
     assert np.median(err[10:]) < 100.0, err.round()
     assert np.median(err[10:]) < 0.6 * err[0]

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import torch
 
-__all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt"]
+__all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt", "measure_shirt"]
 
 
 @dataclass(frozen=True)
@@ -28,10 +28,19 @@ class ShirtAnchor:
     bottom_mm: torch.Tensor
     """``[3]`` point at the bottom of the shirt region (about the pelvis)."""
     depth_mm: float
+    """Mean depth of the two points; negative when the regions triangulate behind the cameras
+    (``measure_shirt`` only: left and right images swapped)."""
+    width_mm: float = float("nan")
+    """Width of the left image's region (its bounding box) at ``depth_mm``."""
+    rows_px: tuple = ()
+    """``(top left, top right, bottom left, bottom right)`` image rows of the two regions."""
+    disparity_px: float = float("nan")
+    """Left minus right image column of the torso (mean of top and bottom)."""
 
 
 def _torso_column(mask: np.ndarray, min_area: int):
-    """Largest component of a binary mask -> (centre column of its middle rows, top, bottom)."""
+    """Largest component of a binary mask -> (centre column of its middle rows, top, bottom,
+    bounding-box width in pixels)."""
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n < 2:
         return None
@@ -43,24 +52,34 @@ def _torso_column(mask: np.ndarray, min_area: int):
     lo, hi = top + (bottom - top) // 3, bottom  # below the shoulders: the torso, not the arms
     ys, xs = np.nonzero(labels[lo:hi + 1] == k)
     # the median column of the torso rows; arms held out move the mean, not the median much
-    return float(np.median(xs)), float(top), float(bottom)
+    return float(np.median(xs)), float(top), float(bottom), float(stats[k, cv2.CC_STAT_WIDTH])
 
 
-def find_shirt(shirt: torch.Tensor, rig, min_area_px: int = 200) -> ShirtAnchor | None:
-    """``shirt [2, 1, H, W]`` masks (left, right) -> ``ShirtAnchor`` or None when not found."""
+def measure_shirt(shirt: torch.Tensor, rig, min_area_px: int = 200) -> ShirtAnchor | None:
+    """``shirt [2, 1, H, W]`` masks (left, right) -> the shirt region's ``ShirtAnchor`` as
+    triangulated, its depth signed (negative: behind the cameras), or None when either image
+    has no region of ``min_area_px`` pixels."""
     masks = (shirt[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
     found = [_torso_column(m, min_area_px) for m in masks]
     if any(f is None for f in found):
         return None
-    (ul, tl, bl), (ur, tr, br) = found
+    (ul, tl, bl, wl), (ur, tr, br, _) = found
     rig64 = rig.to(dtype=torch.float64)
     left = torch.tensor([[ul, tl], [ul, bl]], dtype=torch.float64)
     right = torch.tensor([[ur, tr], [ur, br]], dtype=torch.float64)
     X = rig64.triangulate(left, right)  # [2, 3]
     depth = float(X[:, 2].mean())
-    if not np.isfinite(depth) or depth <= 0:
+    if not np.isfinite(depth):
         return None
-    return ShirtAnchor(X[0].float(), X[1].float(), depth)
+    width_mm = wl * abs(depth) / float(rig64.left.K[0, 0])
+    return ShirtAnchor(X[0].float(), X[1].float(), depth, width_mm, (tl, tr, bl, br), ul - ur)
+
+
+def find_shirt(shirt: torch.Tensor, rig, min_area_px: int = 200) -> ShirtAnchor | None:
+    """``shirt [2, 1, H, W]`` masks (left, right) -> ``ShirtAnchor`` or None when not found (or
+    when it triangulates behind the cameras)."""
+    anchor = measure_shirt(shirt, rig, min_area_px)
+    return anchor if anchor is not None and anchor.depth_mm > 0 else None
 
 
 def attached_to_shirt(blobs, shirt: torch.Tensor, radii_mm, focal_px: float, factor: float = 2.5,

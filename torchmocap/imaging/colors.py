@@ -2,7 +2,8 @@
 
 ``learn_colors(rgb) -> LearnedColors`` learns both (``python -m torchmocap.colors`` is its
 command line); ``learn_skin_for_shirt(rgb, shirt_hsi)`` learns the skin with a given shirt
-interval (the tracker's start-up).
+interval, and ``shirt_candidates(rgb)`` both for each candidate shirt region (the tracker's
+start-up, which keeps the one that shows a person).
 
 How the samples are chosen (pixel coordinates: x = column, y = row; boxes end-exclusive):
 
@@ -49,7 +50,7 @@ from torchmocap.imaging.config import ImagingConfig
 from torchmocap.imaging.hsi import rgb_to_hsi
 
 __all__ = ["ColorError", "LearnedColors", "SKIN_PRIOR", "frame_hsi", "interval_from_samples", "learn_shirt",
-           "learn_skin", "learn_colors", "learn_skin_for_shirt"]
+           "learn_skin", "learn_colors", "learn_skin_for_shirt", "shirt_candidates"]
 
 SKIN_PRIOR = (330.0, 60.0, 0.08, 0.70, 0.20, 0.98)
 """The broad skin prior (h_min, h_max, s_min, s_max, i_min, i_max) for automatic skin samples."""
@@ -198,6 +199,20 @@ def learn_shirt(hsi: np.ndarray, box=None) -> tuple[tuple, np.ndarray, str]:
     if box is not None:
         samples = _box_samples(hsi, box, "--shirt-box", hsi[..., 1] >= 0.15)
         return interval_from_samples(hsi[samples]), samples, "box"
+    regions = _shirt_regions(hsi)
+    best, best_score = regions[0] if regions else (None, 0)
+    min_px = max(20, int(0.005 * hsi[..., 0].size))
+    if best is None or best.sum() < min_px:
+        raise ColorError(f"the largest saturated colour region in the centre has only {best_score} pixels "
+                         f"(need {min_px}): give --shirt-box")
+    return interval_from_samples(hsi[best]), best, "auto"
+
+
+def _shirt_regions(hsi: np.ndarray) -> list[tuple[np.ndarray, int]]:
+    """The automatic shirt samples of each of the 4 highest hue peaks of the central window's
+    saturated pixels (see the module docstring): ``(region mask [H, W], its pixels inside the
+    window)``, the most pixels first (ties: the higher peak first). Raises ``ColorError`` when
+    the window has no saturated colour."""
     h, s, i = hsi[..., 0], hsi[..., 1], hsi[..., 2]
     saturated = (s >= 0.25) & (i >= 0.06) & (i <= 0.97)
     window = _central_window(h.shape)
@@ -205,16 +220,35 @@ def learn_shirt(hsi: np.ndarray, box=None) -> tuple[tuple, np.ndarray, str]:
     if not peaks:
         raise ColorError("no saturated colour in the central part of the image: is the shirt coloured and "
                          "in view? (or give --shirt-box)")
-    best, best_score = None, 0
-    for p in peaks:
-        region, score = _largest_central_region(saturated & (np.abs(_hue_distance(h, p)) <= 25.0), window)
-        if score > best_score:
-            best, best_score = region, score
-    min_px = max(20, int(0.005 * h.size))
-    if best is None or best.sum() < min_px:
-        raise ColorError(f"the largest saturated colour region in the centre has only {best_score} pixels "
-                         f"(need {min_px}): give --shirt-box")
-    return interval_from_samples(hsi[best]), best, "auto"
+    regions = [_largest_central_region(saturated & (np.abs(_hue_distance(h, p)) <= 25.0), window) for p in peaks]
+    regions = [r for r in regions if r[1] > 0]
+    return sorted(regions, key=lambda r: -r[1])  # stable: ties keep the higher peak first
+
+
+def shirt_candidates(rgb: np.ndarray, imaging=None) -> list[LearnedColors]:
+    """The automatic learning (both intervals) for each candidate shirt region of
+    ``rgb [H, W, 3]`` (uint8 RGB): the regions of the 4 highest hue peaks (``_shirt_regions``),
+    the largest first; candidates whose region is too small, or beside which no skin is found,
+    are left out. ``learn_colors(rgb)`` is the first when it succeeds. Raises ``ColorError``
+    when none is left (its message: the first candidate's reason)."""
+    hsi = frame_hsi(rgb, imaging)
+    min_px = max(20, int(0.005 * hsi[..., 0].size))
+    out, reasons = [], []
+    for region, score in _shirt_regions(hsi):
+        if region.sum() < min_px:
+            reasons.append(f"the saturated colour region in the centre has only {score} pixels (need {min_px})")
+            continue
+        try:
+            shirt_iv = interval_from_samples(hsi[region])
+            shirt_mask = _central_region_of(_in(hsi, shirt_iv), region)
+            skin_iv, skin_samples, _ = learn_skin(hsi, shirt_mask)
+        except ColorError as exc:
+            reasons.append(str(exc))
+            continue
+        out.append(LearnedColors(shirt_iv, skin_iv, region, skin_samples, "auto", "auto"))
+    if not out:
+        raise ColorError(reasons[0] if reasons else "no saturated colour region in the central part of the image")
+    return out
 
 
 def _skin_interval(hsi: np.ndarray, samples: np.ndarray) -> tuple[tuple, np.ndarray]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import math
 from pathlib import Path
 
 from torchmocap.outputs.tables import json_safe
@@ -30,20 +32,27 @@ class RunWriter:
         self._poses = csv.writer(self._poses_f)
         self._joints = csv.writer(self._joints_f)
         self._poses.writerow(["frame", "time_s", *dof_names, "confidence", "state"])
-        self._joints.writerow(["frame", "joint", "x_mm", "y_mm", "z_mm"])
+        self._joints.writerow(["frame", "joint", "x_mm", "y_mm", "z_mm", "state"])
 
     def write(self, result) -> None:
-        """Append one ``FrameResult`` and flush."""
-        self._poses.writerow([result.index, f"{result.time_s:.6f}", *(f"{v:.6g}" for v in result.q.tolist()),
+        """Append one ``FrameResult`` and flush. A frame without an estimate (NaN: ``searching``
+        before a person is found, ``missing``) gets empty DOF and coordinate cells; its state
+        says why. Every row of both files ends with the frame's state."""
+        fmt = lambda v, spec: format(v, spec) if math.isfinite(v) else ""  # noqa: E731
+        self._poses.writerow([result.index, f"{result.time_s:.6f}", *(fmt(v, ".6g") for v in result.q.tolist()),
                               f"{result.confidence:.4f}", result.state])
         for name, p in zip(self.joint_names, result.keypoints_mm.tolist()):
-            self._joints.writerow([result.index, name, *(f"{v:.3f}" for v in p)])
+            self._joints.writerow([result.index, name, *(fmt(v, ".3f") for v in p), result.state])
         self._poses_f.flush()
         self._joints_f.flush()
 
     def write_summary(self, summary: dict) -> None:
-        """Write ``summary.json`` (non-finite numbers as null)."""
-        (self.out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2))
+        """Write ``summary.json`` (non-finite numbers as null), whole or not at all: into a
+        temporary file that then replaces it (a run killed while writing keeps the old one)."""
+        path = self.out / "summary.json"
+        tmp = path.with_name(".summary.json.tmp")
+        tmp.write_text(json.dumps(json_safe(summary), indent=2))
+        os.replace(tmp, path)
 
     def close(self) -> None:
         self._poses_f.close()

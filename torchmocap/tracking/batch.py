@@ -130,7 +130,6 @@ class BatchTracker:
         groups: dict = {}
         for a, s in enumerate(rows):
             trk = self.trackers[s]
-            trk.learn_colors_once(pairs[s][0])  # as Tracker.step, on the first frame
             groups.setdefault((trk.image_line.backend, trk.image_line.config), []).append(a)
         parts: list = [None] * len(rows)
         for members in groups.values():
@@ -227,6 +226,8 @@ class BatchTracker:
                 continue
             if pair[0] is None or pair[1] is None:
                 out[s] = self.trackers[s].missing_result(index, time_s)
+            elif not self.trackers[s].learn_colors_once(*pair):  # as Tracker.step: colours not found yet
+                out[s] = self.trackers[s].no_estimate(index, time_s, "searching", self.trackers[s].color_note)
             else:
                 rows.append(s)
         timings = {k: 0.0 for k in STAGES}
@@ -249,12 +250,25 @@ class BatchTracker:
         if self.q is None:
             self.q = torch.empty(self.S, self.N, self.D, device=self.device)
             self.log_w = torch.zeros(self.S, self.N, device=self.device)
-        for s in rows:
+        keep = []
+        for a, s in enumerate(rows):
             trk = self.trackers[s]
             fresh = trk.start_if_needed(blobs[s], shirts[s])
             if fresh is not None:  # (re-)initialised: the row's slice of the batch holds its cloud
                 self.q[s] = fresh
                 trk.state.q = self.q[s]
+            if trk.state.starting:  # no person to start on: no estimate, the row rests
+                out[s] = trk.no_estimate(index, time_s, "searching", trk.why_not_started(blobs[s], shirts[s]), blobs[s])
+            else:
+                keep.append(a)
+        if len(keep) < A:
+            rows, frame_maps = [rows[a] for a in keep], [frame_maps[a] for a in keep]
+            idx = torch.tensor(keep, dtype=torch.long, device=maps.gradient.device)
+            maps = ImageMaps(maps.gradient[idx], maps.shirt[idx], maps.skin[idx])
+            A = len(rows)
+            if not rows:
+                self.timings_ms = timings
+                return out
         searching = {s: self.trackers[s].state.searching(cfg) for s in rows}
         estimates = {}
         for phase in (True, False):

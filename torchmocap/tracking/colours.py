@@ -1,38 +1,117 @@
-"""The shirt and skin colours of a sequence, learned from its first frame."""
+"""The shirt and skin colours of a sequence, learned from its first frames.
+
+``learn_image_line(left, right, imaging, rig, subject, tracker)`` returns an image line whose
+intervals show the person, and a note saying which colour it took. In order of preference:
+
+1. the automatic learning (``imaging.colors.learn_colors``) when its shirt hue lies in the
+   configured shirt interval;
+2. the configured shirt interval, with the skin learned beside it (a wood panel or poster
+   taken for the shirt by the automatic learning);
+3. the other candidate shirt regions of the image (``imaging.colors.shirt_candidates``): the
+   person wears a shirt of another colour.
+
+Each must show a person to start on, by the tracker's own start-up test (``Tracker.person_in``,
+``tracking.evidence.person_problem``): its shirt mask has a region of human size in both
+images, at a depth in range, with consistent disparity, and a face blob above it. A candidate that
+triangulates behind the cameras says the images are swapped (``CamerasSwapped``); none left
+raises ``ShirtNotFound``, whose message names the colours tool.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
 import numpy as np
 import torch
 
 from torchmocap.imaging import ImageLine, ImagingConfig
-from torchmocap.imaging.colors import ColorError, learn_colors, learn_skin_for_shirt
+from torchmocap.imaging.colors import ColorError, learn_colors, learn_skin_for_shirt, shirt_candidates
 from torchmocap.imaging.hsi import hue_in_interval
+from torchmocap.tracking.evidence import CamerasSwapped, ShirtNotFound, swapped_message
 
-__all__ = ["learn_image_line"]
+__all__ = ["hue_name", "learn_image_line"]
+
+_HUE_NAMES = ((15, "red"), (45, "orange"), (70, "yellow"), (165, "green"), (195, "cyan"), (260, "blue"),
+              (295, "violet"), (340, "magenta"), (360, "red"))
 
 
-def learn_image_line(left: np.ndarray, imaging: ImagingConfig) -> tuple[ImageLine | None, str]:
-    """An image line with colour intervals learned from ``left [H, W, 3]`` (uint8 RGB;
-    ``imaging.colors.learn_colors``, automatic mode), and a note saying what was learned.
+def hue_name(h_min: float, h_max: float) -> str:
+    """A colour word for a hue interval (deg; ``h_min > h_max`` wraps through 0)."""
+    mid = 0.5 * (h_min + h_max) if h_min <= h_max else (0.5 * (h_min + h_max + 360.0)) % 360.0
+    return next(name for end, name in _HUE_NAMES if mid < end)
 
-    A learned shirt hue range that misses the configured one (a large wood panel taken for the
-    shirt) is not trusted: then only the skin is learned, with the shirt found by its configured
-    colour. Returns ``(None, note)`` when nothing could be learned (the configured intervals
-    stay).
+
+def _overlaps(shirt_hsi, configured) -> bool:
+    h_lo, h_hi = shirt_hsi[:2]
+    mid = torch.tensor([h_lo, h_hi, 0.5 * (h_lo + h_hi) if h_lo <= h_hi else (0.5 * (h_lo + h_hi + 360)) % 360])
+    return bool(hue_in_interval(mid, *configured[:2]).any())
+
+
+def _fmt(iv) -> str:
+    return str(tuple(round(float(v), 3) for v in iv))
+
+
+def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig,
+                     person_problem: Callable) -> tuple[ImageLine, str]:
+    """An image line with the colour intervals of the person in ``left``/``right`` (uint8 RGB
+    ``[H, W, 3]``; see the module docstring) and a note saying which shirt colour it took.
+
+    Args:
+        imaging: the configured image line (its ``shirt_hsi`` is preferred when it shows a person).
+        person_problem: ``(maps [C, 1, H, W] each) -> (problem or None, ShirtAnchor or None)``:
+            why the maps of a candidate's image line show no person to start on (the tracker's
+            own start-up test, ``Tracker.person_in``), and the shirt region measured.
+    Raises:
+        CamerasSwapped: a candidate's shirt region triangulates behind the cameras.
+        ShirtNotFound: no candidate shows a person.
     """
+    stereo = np.stack((left, right))
+    reasons, swapped = [], None
+
+    def shows_person(shirt, skin) -> ImageLine | None:
+        nonlocal swapped
+        line = ImageLine(dataclasses.replace(imaging, shirt_hsi=tuple(shirt), skin_hsi=tuple(skin)), backend="opencv")
+        problem, anchor = person_problem(line(stereo))
+        if anchor is not None and anchor.depth_mm < 0 and swapped is None:
+            swapped = anchor
+        if problem is not None:
+            reasons.append(f"{hue_name(*shirt[:2])} {_fmt(shirt[:2])}: {problem}")
+            return None
+        return ImageLine(line.config)
+
+    def done(line: ImageLine, how: str) -> tuple[ImageLine, str]:
+        c = line.config
+        return line, (f"shirt colour: {hue_name(*c.shirt_hsi[:2])} ({how}); shirt_hsi {_fmt(c.shirt_hsi)}, "
+                      f"skin_hsi {_fmt(c.skin_hsi)}")
+
+    configured = imaging.shirt_hsi
     try:
         learned = learn_colors(left, imaging=imaging)
-        h_lo, h_hi = learned.shirt_hsi[:2]
-        mid = torch.tensor([h_lo, h_hi, 0.5 * (h_lo + h_hi) if h_lo <= h_hi else (0.5 * (h_lo + h_hi + 360)) % 360])
-        if bool(hue_in_interval(mid, *imaging.shirt_hsi[:2]).any()):
-            shirt, skin = tuple(learned.shirt_hsi), tuple(learned.skin_hsi)
-        else:
-            shirt, skin = imaging.shirt_hsi, tuple(learn_skin_for_shirt(left, imaging.shirt_hsi, imaging))
+    except ColorError:
+        learned = None
+    if learned is not None and _overlaps(learned.shirt_hsi, configured):
+        line = shows_person(learned.shirt_hsi, learned.skin_hsi)
+        if line is not None:
+            return done(line, "the configured colour, learned from the first frame")
+    try:
+        skin = learn_skin_for_shirt(left, configured, imaging)
+        line = shows_person(configured, skin)
+        if line is not None:
+            return done(line, "the configured interval, the skin learned from the first frame")
     except ColorError as exc:
-        return None, f"kept the configured colour intervals: {exc}"
-    line = ImageLine(dataclasses.replace(imaging, shirt_hsi=shirt, skin_hsi=skin))
-    r = lambda iv: tuple(round(float(v), 3) for v in iv)  # noqa: E731
-    return line, f"learned from the first frame: shirt_hsi {r(shirt)}, skin_hsi {r(skin)}"
+        reasons.append(f"the configured {hue_name(*configured[:2])} {_fmt(configured[:2])}: {exc}")
+    try:
+        candidates = shirt_candidates(left, imaging)
+    except ColorError as exc:
+        reasons.append(str(exc))
+        candidates = []
+    for cand in candidates:
+        if _overlaps(cand.shirt_hsi, configured):
+            continue  # tried above
+        line = shows_person(cand.shirt_hsi, cand.skin_hsi)
+        if line is not None:
+            return done(line, f"not the configured {hue_name(*configured[:2])}: found in the image")
+    if swapped is not None:
+        raise CamerasSwapped(swapped_message(swapped))
+    raise ShirtNotFound("; ".join(dict.fromkeys(reasons)) or "no candidate shirt region")

@@ -17,7 +17,8 @@ from torchmocap.body.config import BodyConfig
 from torchmocap.cues.config import CueConfig
 from torchmocap.filters.config import FilterConfig
 from torchmocap.imaging.config import ImagingConfig
-from torchmocap.schema import ConfigError, choice, dataclass_from_dict, dataclass_to_dict, non_negative, positive
+from torchmocap.schema import (ConfigError, choice, dataclass_from_dict, dataclass_to_dict, non_negative, positive,
+                               read_yaml)
 
 __all__ = ["BlobSearchConfig", "ComputeConfig", "ConfigError", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
            "config_to_dict", "replace_path"]
@@ -71,9 +72,37 @@ class TrackerConfig:
     lost_frames: int = 15
     """Consecutive low-confidence frames after which the track is re-initialised."""
     confidence_blob_sigma_mm: float = 150.0
-    """The confidence of a frame is the mean spread-gradient value under the estimate's edges
-    times exp(-d^2 / 2 sigma^2), d the mean distance of the estimate's face and hands from the
-    blobs seen (mm)."""
+    """The confidence of a frame is its shirt edge support (``confidence_offset_px``) times
+    exp(-d^2 / 2 sigma^2), d the mean distance of the estimate's face and hands from the blobs
+    seen (mm)."""
+    confidence_offset_px: float = 3.0
+    """Shirt edge support: at each silhouette edge point of the estimate the shirt mask is read
+    this far (px) to either side along the edge's normal; the support is the mean absolute
+    difference of the two reads (1: the edge is a shirt boundary, 0: shirt or no shirt on both
+    sides, as on noise, a bare wall or a shirt-coloured area), the smaller of the two cameras'."""
+    confidence_no_blob_factor: float = 0.5
+    """The blob factor of the confidence when no face or hand blob is seen at all."""
+    tracking_confidence: float = 0.2
+    """A frame's state is ``tracking`` only when its confidence is at least this; below it the
+    state is ``searching`` in the start-up phase and ``lost`` after it."""
+    init_needs_person: bool = True
+    """(Re-)initialise only on a frame whose evidence shows a person: a shirt region in both
+    images, of human size (``person_size_factor``) at a depth in ``person_depth_range_mm``
+    with consistent disparity (``person_depth_agreement``), and a face blob above it. Frames
+    before are ``searching``, with no estimate. False: start on the first frame (the paper)."""
+    person_depth_range_mm: tuple[float, float] = (500.0, 10000.0)
+    """Depths (mm) at which a shirt region can be the subject's."""
+    person_size_factor: float = 2.0
+    """The shirt region's height (mm) must lie within [torso_length / f, f (torso_length + arm
+    length)] and its width within [shoulder_width / f, f (shoulder_width + 2 arm lengths)],
+    f this factor (arm length = upper arm + forearm + hand; the subject's measurements)."""
+    person_depth_agreement: float = 0.35
+    """... and the depths of its top and bottom may differ by at most this fraction of their
+    mean (a mismatched pair of regions triangulates to inconsistent depths)."""
+    swap_check_frames: int = 3
+    """Before the first initialisation: after this many frames in a row whose shirt region
+    triangulates behind the cameras (negative disparity), the run stops: left and right seem
+    swapped."""
     adaptive_noise_mm: float = 0.0
     """0: off. Otherwise an arm's motion noise is amplified, for the frame, by its hand blob's
     distance from the last estimate's hand over this (clamped to [1, ``adaptive_noise_max``]):
@@ -105,10 +134,16 @@ class TrackerConfig:
     Gaussian of this width. The silhouette barely changes when the torso leans toward the
     camera, so without a prior the lean drifts and takes the pelvis depth with it."""
     learn_colors: bool = True
-    """Learn the skin colour interval from the first frame (``imaging.colors``, with the shirt
-    found by its configured colour) instead of using ``imaging.skin_hsi``: a generic skin
+    """Learn the shirt and skin colour intervals from the first frames (``imaging.colors``,
+    ``tracking.colours``): the configured shirt colour when the image shows a person in it (the
+    skin learned beside it), else the colour of the person's shirt found in the image (a
+    saturated region of human size in both images with a face above it). A generic skin
     interval also takes wood, beige walls and posters. Set False when ``imaging`` holds
     intervals learned for the subject and camera (``python -m torchmocap.colors``)."""
+    learn_colors_frames: int = 90
+    """Frames (from the first) on which the colours are looked for (90: 3 s at 30 Hz, for a
+    recording that starts before the person steps in); no shirt found by then, or by the end
+    of a shorter sequence, stops the run with a message naming ``python -m torchmocap.colors``."""
     partitioned: bool = False
     """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
     (weighed by the torso's edges and the face blob), then each arm (its edges and its hand
@@ -119,7 +154,8 @@ class TrackerConfig:
         choice("tracker.init_anchor", self.init_anchor, ("shirt", "face", "view"))
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
                     "init_yaw_sigma_rad", "init_lean_sigma_rad", "init_view_fraction", "adaptive_noise_max",
-                    "shoulder_pair_sigma_rad", "confidence_blob_sigma_mm"):
+                    "shoulder_pair_sigma_rad", "confidence_blob_sigma_mm", "confidence_offset_px",
+                    "person_depth_agreement"):
             positive(f"tracker.{key}", getattr(self, key))
         for key in ("upright_sigma_rad", "hand_proposal_reach_margin_mm", "init_neck_fraction"):
             non_negative(f"tracker.{key}", getattr(self, key))
@@ -127,9 +163,19 @@ class TrackerConfig:
         if not 0 < lo < hi:
             raise ValueError(f"'tracker.init_depth_range_mm' must be two depths 0 < near < far, got "
                              f"{self.init_depth_range_mm!r}")
-        for key in ("init_frames", "init_annealing_layers", "lost_frames"):
+        lo, hi = self.person_depth_range_mm
+        if not 0 < lo < hi:
+            raise ValueError(f"'tracker.person_depth_range_mm' must be two depths 0 < near < far, got "
+                             f"{self.person_depth_range_mm!r}")
+        if not self.person_size_factor >= 1:
+            raise ValueError(f"'tracker.person_size_factor' must be >= 1, got {self.person_size_factor!r}")
+        for key in ("confidence_no_blob_factor", "tracking_confidence"):
+            if not 0 <= getattr(self, key) <= 1:
+                raise ValueError(f"'tracker.{key}' must be in [0, 1], got {getattr(self, key)!r}")
+        for key in ("init_frames", "init_annealing_layers", "lost_frames", "learn_colors_frames", "swap_check_frames"):
             value = getattr(self, key)
-            minimum = 1 if key in ("init_annealing_layers", "lost_frames") else 0
+            minimum = 1 if key in ("init_annealing_layers", "lost_frames", "learn_colors_frames",
+                                   "swap_check_frames") else 0
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ValueError(f"'tracker.{key}' must be an integer >= {minimum}, got {value!r}")
         if not 0 <= self.hand_proposal_fraction <= 1:
@@ -263,13 +309,7 @@ def load_config(path=None) -> "TrackConfig":
     if path is None:
         return TrackConfig()
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc})") from None
-    return config_from_dict(data, str(path))
+    return config_from_dict(read_yaml(path, ConfigError, "config"), str(path))
 
 
 def save_config(cfg, path) -> None:

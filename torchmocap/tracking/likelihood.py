@@ -222,20 +222,32 @@ class LikelihoodFactory:
             factors.append((cols, factor))
         return factors
 
-    def score(self, q: torch.Tensor, maps, blobs: BlobObservation) -> tuple[float, float, float]:
-        """(confidence, edge_score, blob_error_mm) of one configuration ``q [D]``: the mean
-        spread-gradient value under its edges, times exp(-d^2 / 2 sigma^2) for the mean distance d
-        of its face and hands from the blobs seen (``tracker.confidence_blob_sigma_mm``)."""
+    def score(self, q: torch.Tensor, maps, blobs: BlobObservation) -> tuple[float, float, float, float]:
+        """(confidence, edge_score, blob_error_mm, shirt_support) of one configuration ``q [D]``.
+
+        ``shirt_support``: the shirt mask read ``tracker.confidence_offset_px`` to either side of
+        each of its silhouette edge points along the edge normal, the mean absolute difference
+        of the two reads over the valid points, the smaller of the cameras' (in [0, 1]; noise, a
+        bare wall or a shirt-coloured area read about 0). ``edge_score``: the mean
+        spread-gradient value under its edges. The confidence is the shirt support times
+        exp(-d^2 / 2 sigma^2) for the mean distance d of its face and hands from the blobs seen
+        (``tracker.confidence_blob_sigma_mm``), or times ``tracker.confidence_no_blob_factor``
+        when no blob is seen."""
+        t = self.config.tracker
         pose = self.model(q[None])
-        edges = self.sampler(pose.link_poses)
+        edges = self.sampler(pose.link_poses, with_normals=True)
+        valid = edges.valid.to(maps.gradient.dtype)  # [1, C, P]
         g = sample_map(maps.gradient, edges.uv)
-        valid = edges.valid
         edge_score = float((g * valid).sum() / valid.sum().clamp(min=1))
+        offset = t.confidence_offset_px * edges.normal
+        flip = (sample_map(maps.shirt, edges.uv + offset) - sample_map(maps.shirt, edges.uv - offset)).abs()
+        per_camera = torch.where(edges.valid, flip, 0.0).sum(-1) / valid.sum(-1).clamp(min=1)  # [1, C]
+        shirt_support = float(per_camera.min())
         present = blobs.present.to(self.device)
         if bool(present.any()):
             d = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0] - blobs.positions_mm.to(self.device), dim=-1)
             blob_error = float(d[present].mean())
-            blob_term = math.exp(-0.5 * (blob_error / self.config.tracker.confidence_blob_sigma_mm) ** 2)
+            blob_term = math.exp(-0.5 * (blob_error / t.confidence_blob_sigma_mm) ** 2)
         else:
-            blob_error, blob_term = float("nan"), 1.0
-        return edge_score * blob_term, edge_score, blob_error
+            blob_error, blob_term = float("nan"), t.confidence_no_blob_factor
+        return shirt_support * blob_term, edge_score, blob_error, shirt_support

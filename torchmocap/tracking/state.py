@@ -14,7 +14,14 @@ import torch
 from torchmocap.blobs import BlobObservation
 from torchmocap.tracking.config import TrackConfig
 
-__all__ = ["TrackState"]
+__all__ = ["STATES", "TrackState"]
+
+STATES = ("searching", "tracking", "lost", "missing")
+"""A frame's state: ``searching`` (no person found yet, no estimate; or the start-up search
+after a (re-)initialisation, its estimate not yet confident), ``tracking`` (confidence at least
+``tracker.tracking_confidence``), ``lost`` (after the start-up, below it; ``tracker.lost_frames``
+such frames below ``tracker.lost_confidence`` in a row restart the search), ``missing`` (the
+frame's images could not be read; no estimate)."""
 
 
 @dataclass
@@ -61,7 +68,9 @@ class TrackState:
                  blobs: BlobObservation) -> str:
         """The loss monitor, after a frame's filter step: counts the frame, re-initialises on the
         next frame after ``tracker.lost_frames`` frames in a row below ``tracker.lost_confidence``,
-        and keeps the estimate and blobs. Returns the frame's state: ``init`` or ``tracking``."""
+        and keeps the estimate and blobs. Returns the frame's state (``STATES``): ``tracking``
+        when the confidence reaches ``tracker.tracking_confidence``, else ``searching`` in the
+        start-up phase and ``lost`` after it."""
         t = config.tracker
         self.frames_since_init += 1
         if not searching and confidence < t.lost_confidence:
@@ -74,4 +83,6 @@ class TrackState:
             self.low_confidence_run = 0
         self.last_estimate = estimate
         self.last_blobs = blobs
-        return "init" if searching else "tracking"
+        if confidence >= t.tracking_confidence:
+            return "tracking"
+        return "searching" if searching else "lost"

@@ -17,9 +17,12 @@ is a composition of parts, each with one job, and one step over them:
 The per-sequence phases (``perceive``, ``start_if_needed``, ``filter_step``, ``conclude``) are
 the ones ``tracking.BatchTracker`` runs for each of its rows, on ``[S, N, D]`` particles.
 
-Confidence of a frame, in [0, 1]: the mean spread-gradient value under the estimate's edges
-(how well the silhouette fits) times exp(-d^2 / 2 sigma^2) for the mean distance d between the
-estimate's head and hands and the blobs that were seen (``tracker.confidence_blob_sigma_mm``).
+Confidence of a frame, in [0, 1]: the estimate's shirt edge support (its silhouette edges lie
+on the shirt region's boundary, in both images; ``tracker.confidence_offset_px``) times
+exp(-d^2 / 2 sigma^2) for the mean distance d between the estimate's face and hands and the
+blobs that were seen (``tracker.confidence_blob_sigma_mm``; ``confidence_no_blob_factor`` when
+none was seen). The state of a frame (``tracking.state.STATES``) follows from it; frames before
+a person is found (``tracking.evidence``) and unreadable frames carry no estimate (NaN).
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ from typing import Iterable, Iterator
 import numpy as np
 import torch
 
-from torchmocap.blobs import BlobObservation, ShirtAnchor, find_shirt
+from torchmocap.blobs import BlobObservation, ShirtAnchor
+from torchmocap.blobs.shirt import measure_shirt
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.filters import FilterConfig, ParticleFilter, StepResult, partitioned_step
 from torchmocap.geometry.camera import StereoRig
@@ -40,6 +44,7 @@ from torchmocap.tracking.blob_search import BlobSearch
 from torchmocap.tracking.colours import learn_image_line
 from torchmocap.tracking.compute import resolve_device
 from torchmocap.tracking.config import TrackConfig
+from torchmocap.tracking.evidence import CamerasSwapped, ShirtNotFound, colours_tool_hint, person_problem, swapped_message
 from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
 from torchmocap.tracking.initialiser import Initialiser
 from torchmocap.tracking.likelihood import LikelihoodFactory
@@ -58,23 +63,32 @@ class FrameResult:
     index: int
     time_s: float
     q: torch.Tensor
-    """``[D]`` the estimated configuration (rad; root translation mm)."""
+    """``[D]`` the estimated configuration (rad; root translation mm); NaN without an estimate."""
     keypoints_mm: torch.Tensor
-    """``[K, 3]`` the estimate's key points in the left camera frame."""
+    """``[K, 3]`` the estimate's key points in the left camera frame; NaN without an estimate."""
     confidence: float
-    """In [0, 1]; see the module docstring."""
+    """In [0, 1]; see the module docstring (0 without an estimate)."""
     edge_score: float
     """Mean spread-gradient value under the estimate's silhouette edges, in [0, 1]."""
     blob_error_mm: float
     """Mean distance of the estimate's head/hands to the seen blobs (nan when none was seen)."""
     state: str
-    """``init`` (searching after a (re-)initialisation), ``tracking``, or ``missing`` (no images)."""
+    """``searching``, ``tracking``, ``lost`` or ``missing`` (``tracking.state.STATES``)."""
     blobs: BlobObservation
     timings_ms: dict[str, float] = field(default_factory=dict)
+    shirt_support: float = float("nan")
+    """The estimate's shirt edge support, in [0, 1] (``LikelihoodFactory.score``)."""
+    note: str = ""
+    """Why the frame has no estimate (empty otherwise)."""
 
     @property
     def confident(self) -> bool:
         return self.state == "tracking"
+
+    @property
+    def has_estimate(self) -> bool:
+        """Whether ``q`` and ``keypoints_mm`` hold an estimate (not NaN)."""
+        return bool(torch.isfinite(self.q).all())
 
 
 class Tracker:
@@ -99,6 +113,10 @@ class Tracker:
         self.image_line = ImageLine(config.imaging)
         self.color_note = "configured colour intervals"
         self.colors_learned = False
+        self.colour_frames = 0  # frames on which the colours were looked for
+        self.color_news: str | None = None  # the colour note, until taken (``take_color_note``)
+        self.swap_run = 0  # frames in a row whose shirt region triangulated behind the cameras
+        self.started = False  # whether a person was ever found
         self.blob_search = BlobSearch(config, self.model, rig)
         self.likelihood = LikelihoodFactory(config, self.model, self.sampler, rig, self.device)
         self.initialiser = Initialiser(t, self.model, rig, config.filter.particles)
@@ -133,14 +151,55 @@ class Tracker:
         return self.state.last_estimate
 
     # ------------------------------------------------------------------ phases
-    def learn_colors_once(self, left: np.ndarray) -> None:
-        """On the first frame, when ``tracker.learn_colors``: the image line's colour intervals
-        learned from the left image (``tracking.colours.learn_image_line``)."""
-        if self.config.tracker.learn_colors and not self.colors_learned:
-            self.colors_learned = True
-            line, self.color_note = learn_image_line(left, self.config.imaging)
-            if line is not None:
-                self.image_line = line
+    @property
+    def colors_ready(self) -> bool:
+        """Whether the image line's colours are known (configured, or learned)."""
+        return self.colors_learned or not self.config.tracker.learn_colors
+
+    def learn_colors_once(self, left: np.ndarray, right: np.ndarray) -> bool:
+        """When ``tracker.learn_colors``, until they are found: the image line's colour
+        intervals learned from the stereo pair (``tracking.colours.learn_image_line``), the
+        note kept for ``take_color_note``. Returns ``colors_ready``.
+
+        Raises:
+            CamerasSwapped: the shirt region triangulates behind the cameras.
+            ShirtNotFound: no shirt colour showed a person in the first
+                ``tracker.learn_colors_frames`` frames (the message names the colours tool).
+        """
+        if self.colors_ready:
+            return True
+        t = self.config.tracker
+        self.colour_frames += 1
+        try:
+            self.image_line, self.color_note = learn_image_line(left, right, self.config.imaging, self.person_in)
+        except (ShirtNotFound, CamerasSwapped) as exc:
+            swapped = isinstance(exc, CamerasSwapped)
+            self.swap_run = self.swap_run + 1 if swapped else 0
+            self.color_note = f"no shirt found yet: {exc}"
+            if swapped and (self.swap_run >= t.swap_check_frames or self.colour_frames >= t.learn_colors_frames):
+                raise
+            if self.colour_frames >= t.learn_colors_frames:
+                raise ShirtNotFound(
+                    f"no shirt colour shows a person in the first {self.colour_frames} frames ({exc}); "
+                    f"{colours_tool_hint()}") from None
+            return False
+        self.colors_learned = True
+        self.color_news = self.color_note
+        return True
+
+    def person_in(self, maps: ImageMaps) -> tuple[str | None, ShirtAnchor | None]:
+        """(why the maps ``[C, 1, H, W]`` show no person to start on or None, the shirt region
+        as measured): the start-up's test (``evidence.person_problem``) with a blob search of its
+        own (the track's learns the skin-coloured background frame by frame)."""
+        anchor = measure_shirt(maps.shirt, self.rig)
+        shirt = anchor if anchor is not None and anchor.depth_mm > 0 else None
+        blobs = BlobSearch(self.config, self.model, self.rig).find(maps, shirt, None, None, False)
+        return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor
+
+    def take_color_note(self) -> str | None:
+        """The colour note once, on the frame the colours were learned (for the console)."""
+        note, self.color_news = self.color_news, None
+        return note
 
     def image_maps(self, images: np.ndarray) -> ImageMaps:
         """``images [B, H, W, 3]`` uint8 RGB -> maps ``[B, 1, H, W]`` each, on the image line's
@@ -153,18 +212,41 @@ class Tracker:
         """The frame's blobs, and at a (re-)initialisation the shirt region, from this sequence's
         maps (``[C, 1, H, W]`` each)."""
         st, cfg = self.state, self.config
-        need_shirt = st.starting and (cfg.tracker.init_anchor == "shirt" or cfg.blob_search.local_search)
-        shirt = find_shirt(maps.shirt, self.rig) if need_shirt else None
+        t = cfg.tracker
+        need_shirt = st.starting and (t.init_anchor == "shirt" or cfg.blob_search.local_search or t.init_needs_person)
+        shirt = measure_shirt(maps.shirt, self.rig) if need_shirt else None
+        if shirt is not None and shirt.depth_mm <= 0:
+            if not self.started:  # before the first start: left and right swapped?
+                self.swap_run += 1
+                if self.swap_run >= t.swap_check_frames:
+                    raise CamerasSwapped(swapped_message(shirt))
+            shirt = None
+        elif shirt is not None:
+            self.swap_run = 0
         blobs = self.blob_search.find(maps, shirt, st.last_estimate, st.last_blobs, st.settled(cfg))
         return blobs, shirt
 
     def start_if_needed(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> torch.Tensor | None:
-        """At a (re-)initialisation: a fresh cloud ``[N, D]`` (also returned); else None."""
+        """At a (re-)initialisation on a frame that shows a person (``tracker.init_needs_person``,
+        ``tracking.evidence.person_problem``): a fresh cloud ``[N, D]`` (also returned); else
+        None (and, at a (re-)initialisation, the state stays ``starting``)."""
         if not self.state.starting:
+            return None
+        t = self.config.tracker
+        if t.init_needs_person and person_problem(shirt, blobs, self.model.subject, t) is not None:
             return None
         q = self.initialiser(blobs, shirt, self.generator)
         self.state.start(q)
+        self.started = True
         return q
+
+    def no_estimate(self, index: int, time_s: float, state: str, note: str, blobs: BlobObservation | None = None,
+                    timings: dict[str, float] | None = None) -> FrameResult:
+        """A frame without an estimate (q and key points NaN, confidence 0) in ``state``."""
+        nan = float("nan")
+        return FrameResult(index, time_s, torch.full((self.model.D,), nan), torch.full((self.model.K, 3), nan), 0.0,
+                           nan, nan, state, BlobObservation.missing() if blobs is None else blobs, timings or {}, nan,
+                           note)
 
     def adaptive_amplification(self, blobs: BlobObservation) -> float | torch.Tensor:
         """``[D]`` per-DOF noise amplification of this frame (``tracker.adaptive_noise_mm``), or
@@ -199,30 +281,29 @@ class Tracker:
                  searching: bool, timings: dict[str, float]) -> FrameResult:
         """Score the frame's estimate ``[D]`` (on the device), update the loss monitor and
         return the frame's result."""
-        confidence, edge_score, blob_error = self.likelihood.score(estimate, maps, blobs)
+        confidence, edge_score, blob_error, support = self.likelihood.score(estimate, maps, blobs)
         estimate = estimate.cpu()
         kp = self.model.keypoints(estimate[None].to(self.device))[0].cpu()
         state = self.state.conclude(self.config, searching, confidence, estimate, blobs)
-        return FrameResult(index, time_s, estimate, kp, confidence, edge_score, blob_error, state, blobs, timings)
+        return FrameResult(index, time_s, estimate, kp, confidence, edge_score, blob_error, state, blobs, timings,
+                           support)
 
     def missing_result(self, index: int, time_s: float) -> FrameResult:
-        """A frame that could not be read: the last estimate kept, state ``missing``."""
-        last = self.state.last_estimate
-        q = last if last is not None else self.model.rest_pose.cpu()
-        kp = self.model.keypoints(q[None].to(self.device))[0].cpu()
-        return FrameResult(index, time_s, q.clone(), kp, 0.0, 0.0, float("nan"), "missing",
-                           BlobObservation.missing(), {})
+        """A frame that could not be read: no estimate, state ``missing`` (the track goes on
+        from its particles on the next frame)."""
+        return self.no_estimate(index, time_s, "missing", "the frame's images could not be read")
 
     # ------------------------------------------------------------------ step
     def step(self, left: np.ndarray | None, right: np.ndarray | None, index: int = 0,
              time_s: float | None = None) -> FrameResult:
         """Track one stereo frame (uint8 RGB ``[H, W, 3]`` each; None marks a missing frame)."""
         time_s = index / self.fps if time_s is None else time_s
-        if left is None or right is None:  # a frame that could not be read: keep the last estimate
+        if left is None or right is None:  # a frame that could not be read
             return self.missing_result(index, time_s)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        self.learn_colors_once(left)
+        if not self.learn_colors_once(left, right):
+            return self.no_estimate(index, time_s, "searching", self.color_note)
         maps = self.image_maps(np.stack((left, right)))  # [C, 1, H, W] each
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
@@ -232,6 +313,9 @@ class Tracker:
 
         self.start_if_needed(blobs, shirt)
         st = self.state
+        if st.starting:  # no person to start on: the filter does not run
+            timings.update(filter=0.0, estimate=0.0)
+            return self.no_estimate(index, time_s, "searching", self.why_not_started(blobs, shirt), blobs, timings)
         searching = st.searching(self.config)
         fn = self.likelihood.make(maps, blobs)
         propose = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
@@ -249,6 +333,11 @@ class Tracker:
         out = self.conclude(index, time_s, result.estimate.detach(), maps, blobs, searching, timings)
         timings["estimate"] = (time.perf_counter() - t3) * 1e3
         return out
+
+    def why_not_started(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> str:
+        """The note of a frame on which no person was found."""
+        problem = person_problem(shirt, blobs, self.model.subject, self.config.tracker)
+        return f"no person in view ({problem})"
 
     def run(self, frames: Iterable) -> Iterator[FrameResult]:
         """Track a sequence of frames (objects with ``index``, ``time_s``, ``left``, ``right``)."""
