@@ -6,18 +6,21 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from typing import Callable
 
 from torchmocap.body import SubjectError
 from torchmocap.config import ConfigError, TrackConfig, load_config, replace_path
 from torchmocap.geometry import CalibrationError
+from torchmocap.outputs.run_folder import OutputFolderError
 from torchmocap.sources import SequenceError
 
 __all__ = ["USER_ERRORS", "add_config_options", "resolve_config", "report_error", "positive_int",
-           "non_negative_int", "positive_float", "run_command"]
+           "non_negative_int", "positive_float", "run_command", "StopSignals"]
 
-USER_ERRORS = (ConfigError, SequenceError, CalibrationError, SubjectError, OSError)
+USER_ERRORS = (ConfigError, SequenceError, CalibrationError, SubjectError, OutputFolderError, OSError)
 """Errors of the inputs (files, options) that a command reports in one line, exit code 2."""
 
 _OVERRIDES = (("particles", "filter.particles"), ("device", "compute.device"), ("seed", "tracker.seed"),
@@ -108,3 +111,44 @@ def run_command(body: Callable[[], int], user_errors: tuple = USER_ERRORS) -> in
         print(f"error: unexpected {type(exc).__name__}: {exc} (this is a bug of torchmocap; "
               f"{TRACEBACK_ENV}=1 shows where)", file=sys.stderr)
         return 1
+
+
+class StopSignals:
+    """Ctrl-C (SIGINT) and SIGTERM as a request to stop after the current frame.
+
+    A context manager: in the main thread it installs a handler of both signals that only
+    records the first signal (``stop()`` is then True, :attr:`exit_code` 130 for SIGINT, 143
+    for SIGTERM); a second Ctrl-C raises ``KeyboardInterrupt`` as usual (an abort). The old
+    handlers come back on exit. Outside the main thread it installs nothing and never fires.
+    """
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def __call__(self) -> bool:
+        """Whether a stop was asked for (polled between frames)."""
+        return self.signum is not None
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number: 130 (SIGINT), 143 (SIGTERM); 0 when none came."""
+        return 0 if self.signum is None else 128 + int(self.signum)
+
+    def _handle(self, signum, frame):
+        if self.signum is not None:
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            return
+        self.signum = signum
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}

@@ -36,8 +36,9 @@ import sys
 
 import torch
 
-from torchmocap.cli_common import USER_ERRORS, add_config_options, report_error, resolve_config
-from torchmocap.config import ConfigError
+from torchmocap.cli_common import (USER_ERRORS, StopSignals, add_config_options, positive_int, resolve_config,
+                                   run_command)
+from torchmocap.evaluation.jobs import EvaluationInterrupted
 from torchmocap.evaluation.report import format_tables
 from torchmocap.evaluation.suite import evaluate
 from torchmocap.outputs import ExportError
@@ -49,34 +50,45 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m torchmocap.evaluate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("inputs", nargs="+", metavar="SEQ_OR_SUITE", help="sequence folders and/or suite folders")
-    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--out", required=True, help="output folder (one that holds another evaluation is refused "
+                    "unless --overwrite)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace the evaluation in OUT: its files (and only those) are removed first")
     add_config_options(ap, seed=False)
-    ap.add_argument("--runs", type=int, default=3, help="runs per sequence, seeds 0..R-1 (default 3)")
-    ap.add_argument("--max-frames", type=int, default=None, help="track only the first K frames of each sequence")
+    ap.add_argument("--runs", type=positive_int, default=3, help="runs per sequence, seeds 0..R-1 (default 3)")
+    ap.add_argument("--max-frames", type=positive_int, default=None,
+                    help="track only the first K frames of each sequence")
     mode = ap.add_mutually_exclusive_group()
     mode.add_argument("--batched", dest="batched", action="store_true", default=None,
                       help="several sequences and seeds in one batched filter (default on CUDA)")
     mode.add_argument("--serial", dest="batched", action="store_false",
                       help="one run at a time with track_sequence (default on the CPU)")
-    ap.add_argument("--max-batch", type=int, default=8, help="most runs per batch (memory: S x N particles)")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    ap.add_argument("--max-batch", type=positive_int, default=8, help="most runs per batch (memory: S x N particles)")
+    ap.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     return ap
 
 
 def main(argv=None) -> int:
+    """The command; exit status 0 done, 2 a usage or input error, 130 / 143 stopped by Ctrl-C /
+    SIGTERM (after the current frame of the current run), 1 a bug."""
     args = build_parser().parse_args(argv)
+    # ExportError: a run folder that cannot be read back
+    return run_command(lambda: _run(args), user_errors=(*USER_ERRORS, ExportError))
+
+
+def _run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    try:
-        if args.runs < 1 or args.max_batch < 1 or (args.max_frames is not None and args.max_frames < 1):
-            raise ConfigError("--runs, --max-batch and --max-frames must be >= 1")
-        cfg = resolve_config(args)
-        results = evaluate(args.inputs, args.out, cfg, args.runs, args.batched, args.max_frames, args.max_batch,
-                           plots=not args.no_plots, quiet=args.quiet)
-    except (*USER_ERRORS, ExportError) as exc:  # ExportError: a run folder that cannot be read back
-        return report_error(exc)
+    cfg = resolve_config(args)
+    with StopSignals() as stop:
+        try:
+            results = evaluate(args.inputs, args.out, cfg, args.runs, args.batched, args.max_frames, args.max_batch,
+                               plots=not args.no_plots, quiet=args.quiet, overwrite=args.overwrite, stop=stop)
+        except EvaluationInterrupted as exc:
+            print(f"{exc}; the runs' outputs in {args.out}/runs/ (no results)", file=sys.stderr)
+            return stop.exit_code or 130
     print(format_tables(results))
     print(f"{len(results['runs'])} runs in {results['wall_s']:.1f} s ({results['mode']}); "
           f"results in {args.out}/ (results.md, results.json, results.csv, *.png)")

@@ -1,76 +1,122 @@
 """``python -m torchmocap.track [SEQ] --out OUT``: track a recorded stereo sequence.
 
-With no SEQ it runs the embedded default: renders a short procedural scene (about 5 s) into a
-temporary folder, tracks it, prints the accuracy against its ground truth and the frame rate,
-and writes the outputs and an overlay video to ``./torchmocap-out/``.
+With no SEQ it runs the embedded default: renders a short procedural scene (about 5 s) into
+``OUT/demo_scene/`` (kept, so that ``export OUT --truth OUT/demo_scene`` works on it), tracks it,
+prints the accuracy against its ground truth and the frame rate, and writes the outputs and an
+overlay video to ``OUT`` (default ``./torchmocap-out/``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
 
-from torchmocap.cli_common import USER_ERRORS, add_config_options, report_error, resolve_config
+from torchmocap.cli_common import StopSignals, add_config_options, positive_int, resolve_config, run_command
+from torchmocap.outputs.run_folder import check_output_folder
 from torchmocap.pipeline import report_summary, track_sequence
 from torchmocap.sources import add_source_options, open_cli_source
-from torchmocap.synth.scene import make_scene
+from torchmocap.synth.scene import make_scene, scene_is_current
 
 __all__ = ["build_parser", "main", "DEFAULT_SCENE"]
 
 DEFAULT_SCENE = dict(motion="procedural:wave", level="cluttered", seconds=5.0, seed=0)
 """The embedded demo's scene (``torchmocap.synth.scene.make_scene`` arguments)."""
+DEMO_SCENE_DIR = "demo_scene"
+"""The demo's scene folder inside OUT (kept after the run; re-rendered only when its settings change)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m torchmocap.track", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("seq", nargs="?", help="sequence folder (docs/formats.md §1); omit for the embedded demo")
-    ap.add_argument("--out", default=None, help="output folder (default: ./torchmocap-out)")
+    ap.add_argument("--out", default=None, help="output folder (default: ./torchmocap-out); one that holds "
+                    "another run is refused unless --overwrite")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace the run in OUT: its files (and only those) are removed first")
     add_config_options(ap)
-    ap.add_argument("--threads", type=int, default=None,
+    ap.add_argument("--threads", type=positive_int, default=None,
                     help="torch CPU threads (default: all cores; with --live one core fewer, for the capture thread)")
     ap.add_argument("--overlay", action="store_true", help="write overlay.mp4 (always on for the demo)")
-    ap.add_argument("--max-frames", type=int, default=None, help="track only the first frames")
+    ap.add_argument("--max-frames", type=positive_int, default=None, help="track only the first frames")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     add_source_options(ap)  # --side-by-side, --live, --calib, --debug-maps
     return ap
 
 
 def _track_demo(out: Path, cfg, args) -> dict:
-    """Render :data:`DEFAULT_SCENE` into a temporary folder and track it (with the overlay)."""
-    with tempfile.TemporaryDirectory(prefix="torchmocap-demo-") as tmp:
-        seq_dir = Path(tmp) / "demo"
-        print(f"rendering the demo scene ({DEFAULT_SCENE['motion']}, {DEFAULT_SCENE['level']}, "
-              f"{DEFAULT_SCENE['seconds']:.0f} s) ...", flush=True)
-        make_scene(DEFAULT_SCENE["motion"], DEFAULT_SCENE["level"], DEFAULT_SCENE["seconds"],
-                   DEFAULT_SCENE["seed"], seq_dir)
-        return track_sequence(seq_dir, out, cfg, overlay=True, max_frames=args.max_frames, quiet=args.quiet)
+    """Render :data:`DEFAULT_SCENE` into ``OUT/demo_scene`` (unless a complete one of the same
+    settings is there) and track it with the overlay. The scene stays, ground truth included."""
+    seq_dir = out / DEMO_SCENE_DIR
+    scene = (DEFAULT_SCENE["motion"], DEFAULT_SCENE["level"], DEFAULT_SCENE["seconds"], DEFAULT_SCENE["seed"])
+    what = f"the demo scene ({scene[0]}, {scene[1]}, {scene[2]:.0f} s)"
+    if scene_is_current(seq_dir, *scene):
+        print(f"{what}: rendered before, in {seq_dir}/", flush=True)
+    else:
+        print(f"rendering {what} into {seq_dir}/ ...", flush=True)
+        make_scene(*scene, seq_dir, progress=None if args.quiet else True)
+    print(f"the scene stays there, with its ground truth: python -m torchmocap.export {out} --format plots "
+          f"--truth {seq_dir}", flush=True)
+    return track_sequence(seq_dir, out, cfg, overlay=True, max_frames=args.max_frames, quiet=args.quiet,
+                          overwrite=args.overwrite, stop=args.stop, run_info=args.run_info)
+
+
+def _is_demo(args) -> bool:
+    """No SEQ and no other input: the embedded demo."""
+    return args.seq is None and args.side_by_side is None and getattr(args, "live", None) is None
+
+
+def _holds_demo_run(out: Path) -> bool:
+    """Whether ``out`` holds a run of the demo (its summary.json names ``OUT/demo_scene``)."""
+    try:
+        sequence = json.loads((out / "summary.json").read_text()).get("sequence")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(sequence, str) and Path(sequence).resolve() == (out / DEMO_SCENE_DIR).resolve()
 
 
 def main(argv=None) -> int:
+    """The command; its exit status: 0 done, 2 a usage or input error (one ``error:`` line), 130 /
+    143 stopped by Ctrl-C / SIGTERM after the current frame (every output written), 1 a bug."""
+    argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
     args = build_parser().parse_args(argv)
+    return run_command(lambda: _run(args, argv))
+
+
+def _run(args, argv) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     elif getattr(args, "live", None) is not None:
         # the capture thread grabs all the time; with every core also running an OpenMP thread
         # they thrash (measured, 2 cores, one of them busy: 0.7 Hz with 2 threads, 6.3 Hz with 1)
         torch.set_num_threads(max(1, (os.cpu_count() or 2) - 1))
-    try:
-        cfg = resolve_config(args)
-        out = Path(args.out or "torchmocap-out")
+    cfg = resolve_config(args)
+    out = Path(args.out or "torchmocap-out")
+    if _is_demo(args) and _holds_demo_run(out):
+        args.overwrite = True  # the demo replaces its own earlier run (README's first command, run twice)
+    # before cameras open or the demo renders; track_sequence checks again and removes (--overwrite)
+    check_output_folder(out, [args.seq] if args.seq else [], overwrite=args.overwrite)
+    args.run_info = {"command": ["python", "-m", "torchmocap.track", *argv], "config_file": args.config,
+                     "calib": args.calib, "video": args.side_by_side}
+    # Ctrl-C / SIGTERM: stop after the current frame (with --live, the camera source takes
+    # Ctrl-C over: it ends the stream, a normal end); the old handlers come back afterwards
+    with StopSignals() as stop:
+        args.stop = stop
         source = open_cli_source(args, cfg, out)  # --side-by-side, --live, --debug-maps; None otherwise
         if source is None and args.seq is None:
             summary = _track_demo(out, cfg, args)
         else:
             summary = track_sequence(source if source is not None else args.seq, out, cfg, overlay=args.overlay,
-                                     max_frames=args.max_frames, quiet=args.quiet)
-    except USER_ERRORS as exc:
-        return report_error(exc)
+                                     max_frames=args.max_frames, quiet=args.quiet, overwrite=args.overwrite,
+                                     stop=stop, run_info=args.run_info)
+    if summary["interrupted"]:
+        print(f"interrupted after {summary['frames_done']} of {summary['frames_planned']} frames; "
+              f"outputs in {out}/", file=sys.stderr)
+        return stop.exit_code or 130
     report_summary(summary, out)
     return 0
 

@@ -141,5 +141,6 @@ def test_cli_errors(tmp_path, capsys):
     assert "neither a sequence" in capsys.readouterr().err
     assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "no such folder" in capsys.readouterr().err
-    assert main([str(empty), "--out", str(tmp_path / "o"), "--runs", "0"]) == 2
-    assert "--runs" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # an argparse usage error (positive_int)
+        main([str(empty), "--out", str(tmp_path / "o"), "--runs", "0"])
+    assert exc.value.code == 2 and "--runs" in capsys.readouterr().err

@@ -29,8 +29,18 @@ from torchmocap.outputs import RunWriter
 from torchmocap.pipeline import software_versions, track_sequence
 from torchmocap.sources import SequenceError, open_sequence
 from torchmocap.tracking import BatchTracker, Tracker, batch_key
+from torchmocap.tracking.memory import check_particles_fit
 
-__all__ = ["RunJob", "expand_sequences", "make_jobs", "run_serial", "run_batched"]
+__all__ = ["EvaluationInterrupted", "RunJob", "expand_sequences", "make_jobs", "run_serial", "run_batched"]
+
+
+class EvaluationInterrupted(Exception):
+    """The runs were stopped (``stop()`` turned true) after ``runs_done`` of ``runs`` runs; the
+    stopped run's folder has its outputs and ``"interrupted": true`` in its summary."""
+
+    def __init__(self, runs_done: int, runs: int):
+        super().__init__(f"interrupted after {runs_done} of {runs} runs")
+        self.runs_done, self.runs = runs_done, runs
 
 
 def _is_sequence(path: Path) -> bool:
@@ -107,13 +117,17 @@ def _job_config(cfg, job: RunJob):
 
 
 def run_serial(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, quiet: bool = True,
-               log: Callable = print) -> dict[RunJob, dict]:
+               log: Callable = print, stop: Callable[[], bool] | None = None) -> dict[RunJob, dict]:
     """Track each job one by one with ``pipeline.track_sequence``; ``{job: summary}`` (plus
-    ``wall_s`` and ``batch_size`` 1)."""
+    ``wall_s`` and ``batch_size`` 1). ``stop()`` true: the current run ends after its current
+    frame and :class:`EvaluationInterrupted` is raised."""
     out = {}
     for k, job in enumerate(jobs):
         t0 = time.perf_counter()
-        summary = track_sequence(job.sequence, job.out_dir, _job_config(cfg, job), max_frames=max_frames, quiet=True)
+        summary = track_sequence(job.sequence, job.out_dir, _job_config(cfg, job), max_frames=max_frames, quiet=True,
+                                 stop=stop)
+        if summary["interrupted"]:
+            raise EvaluationInterrupted(k, len(jobs))
         summary["wall_s"] = time.perf_counter() - t0
         summary["batch_size"] = 1
         out[job] = summary
@@ -123,11 +137,14 @@ def run_serial(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, quiet
 
 
 def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_batch: int = 8,
-                quiet: bool = True, log: Callable = print) -> dict[RunJob, dict]:
+                quiet: bool = True, log: Callable = print,
+                stop: Callable[[], bool] | None = None) -> dict[RunJob, dict]:
     """Track the jobs in batches of up to ``max_batch`` (``BatchTracker``): jobs whose trackers
     share subject, calibration and fps go together. Writes the same per-run outputs as
     ``track_sequence``; ``{job: summary}`` (its ``fps`` the batch's throughput, its
-    ``per_stage_ms`` per frame of the whole batch)."""
+    ``per_stage_ms`` per frame of the whole batch). ``stop()`` true: the batch ends after its
+    current frame, its summaries say ``"interrupted": true``, and :class:`EvaluationInterrupted`
+    is raised."""
     if max_batch < 1:
         raise ValueError(f"max_batch must be >= 1, got {max_batch}")
     groups: dict[tuple, list] = {}
@@ -140,6 +157,7 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
     out = {}
     for b, batch in enumerate(batches):
         t_start = time.perf_counter()
+        check_particles_fit(batch[0][2], sequences=len(batch))  # S x N particles, before any is allocated
         bt = BatchTracker([t for _, _, t in batch])
         n = [s.num_frames if max_frames is None else min(max_frames, s.num_frames) for _, s, _ in batch]
         writers = []
@@ -150,7 +168,12 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 writers.append(RunWriter(job.out_dir, tracker.model.dof_names, tracker.model.keypoint_names))
             stage_ms = {k: [] for k in ("imaging", "blobs", "filter", "estimate")}
             unconfident = [0] * len(batch)
+            done = [0] * len(batch)
+            interrupted = False
             for i in range(max(n)):
+                if stop is not None and stop():
+                    interrupted = True
+                    break
                 read = {id(seq): seq[i] for (_, seq, _), n_s in zip(batch, n) if i < n_s}
                 frames = [read[id(seq)] if i < n_s else None for (_, seq, _), n_s in zip(batch, n)]
                 pairs = [None if f is None else (f.left, f.right) for f in frames]
@@ -158,6 +181,7 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 for s, r in enumerate(results):
                     if r is not None:
                         writers[s].write(r)
+                        done[s] += 1
                         unconfident[s] += not r.confident
                 if any(r is not None and r.state != "missing" for r in results):
                     for k, v in bt.timings_ms.items():
@@ -167,10 +191,11 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
             for w in writers:
                 w.close()
         per_stage = {k: float(np.median(v)) if v else float("nan") for k, v in stage_ms.items()}
-        throughput = sum(n) / elapsed if elapsed > 0 else float("nan")
+        throughput = sum(done) / elapsed if elapsed > 0 else float("nan")
         for s, (job, seq, tracker) in enumerate(batch):
             summary = {
-                "sequence": str(job.sequence), "frames": n[s], "fps": throughput,
+                "sequence": str(job.sequence), "frames": done[s], "frames_planned": n[s], "frames_done": done[s],
+                "finished": not interrupted, "interrupted": interrupted, "fps": throughput,
                 "per_stage_ms": per_stage, "per_stage_note": f"batch of {len(batch)}: per frame of the whole batch",
                 "tracking_fps": len(batch) * 1e3 / sum(per_stage.values()),
                 "frames_without_confident_estimate": int(unconfident[s]),
@@ -185,6 +210,10 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
             names = ", ".join(sorted({j.name for j, _, _ in batch}))
             log(f"[batch {b + 1}/{len(batches)}] {len(batch)} runs ({names}): {max(n)} frames, "
                 f"{throughput:.1f} sequence-frames/s")
+        if interrupted:
+            for seq in opened.values():
+                seq.close()
+            raise EvaluationInterrupted(len(out) - len(batch), len(jobs))
     for seq in opened.values():
         seq.close()
     return out

@@ -15,6 +15,7 @@ import torch
 from torchmocap.config import config_to_dict, save_config
 from torchmocap.evaluation.jobs import expand_sequences, make_jobs, run_batched, run_serial
 from torchmocap.evaluation.report import aggregate, measure_run, plot_results, write_results
+from torchmocap.outputs.run_folder import prepare_output_folder
 from torchmocap.pipeline import software_versions
 from torchmocap.sources import SequenceError
 from torchmocap.tracking import resolve_device
@@ -23,10 +24,15 @@ __all__ = ["evaluate"]
 
 
 def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool | None = None, max_frames: int | None = None,
-             max_batch: int = 8, plots: bool = True, quiet: bool = True, log: Callable = print) -> dict:
+             max_batch: int = 8, plots: bool = True, quiet: bool = True, log: Callable = print,
+             overwrite: bool = False, stop: Callable[[], bool] | None = None) -> dict:
     """Evaluate ``cfg`` on the sequences of ``paths`` (sequence or suite folders); writes OUT:
     ``config.yaml``, ``results.json``, ``results.csv``, ``results.md``, the plots (unless
     ``plots`` is False) and ``runs/<sequence>/run<r>/``.
+
+    OUT is refused when it holds another evaluation (unless ``overwrite``: its files are
+    removed first) or lies inside one of ``paths`` (``outputs.prepare_output_folder``).
+    ``stop()`` true: the runs end after the current frame (``jobs.EvaluationInterrupted``).
 
     ``batched``: True (``run_batched``), False (``run_serial``), None: batched on CUDA only
     (where it pays; see :mod:`torchmocap.evaluation.jobs`). Partitioned sampling always runs
@@ -38,6 +44,8 @@ def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool | None = No
 
     Raises:
         SequenceError: no sequence with ground truth (or a path that is no sequence or suite).
+        OutputFolderError: an OUT that would mix or destroy data.
+        EvaluationInterrupted: ``stop()`` turned true.
     """
     if runs < 1:
         raise ValueError(f"runs must be >= 1, got {runs}")
@@ -53,13 +61,13 @@ def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool | None = No
     if batched and cfg.tracker.partitioned:
         log("note: partitioned sampling is not batched; running serially")
         batched = False
-    out.mkdir(parents=True, exist_ok=True)
+    prepare_output_folder(out, [*paths, *seqs], overwrite=overwrite, kind="evaluation", log=log)
     save_config(cfg, out / "config.yaml")
     t0 = time.perf_counter()
     if batched:
-        summaries = run_batched(jobs, cfg, max_frames, max_batch, quiet=quiet, log=log)
+        summaries = run_batched(jobs, cfg, max_frames, max_batch, quiet=quiet, log=log, stop=stop)
     else:
-        summaries = run_serial(jobs, cfg, max_frames, quiet=quiet, log=log)
+        summaries = run_serial(jobs, cfg, max_frames, quiet=quiet, log=log, stop=stop)
     wall = time.perf_counter() - t0
     records = [measure_run(job, summaries[job]) for job in jobs]
     results = {

@@ -1,0 +1,76 @@
+"""track_sequence end to end on a rendered scene: the accuracy measures of a body family whose
+model has more key points than the ground truth (full25: 17, truth: 11)."""
+
+import csv
+
+import numpy as np
+
+from conftest import tiny_scene
+from torchmocap.config import TrackConfig, replace_path
+from torchmocap.pipeline import track_sequence
+
+
+def _joints(path, frames):
+    """``{(frame, joint): xyz}`` of a joints.csv, for the frames given."""
+    with open(path, newline="") as fh:
+        return {(int(r["frame"]), r["joint"]): np.array([float(r["x_mm"] or "nan"), float(r["y_mm"] or "nan"),
+                                                         float(r["z_mm"] or "nan")])
+                for r in csv.DictReader(fh) if int(r["frame"]) in frames}
+
+
+def test_full25_run_with_truth_is_measured_on_the_truth_key_points(tmp_path_factory, tmp_path):
+    seq = tiny_scene(tmp_path_factory, "wave")
+    cfg = replace_path(replace_path(TrackConfig(), "body.kind", "full25"), "filter.particles", 64)
+    summary = track_sequence(seq, tmp_path / "out", cfg, max_frames=6, quiet=True)
+    est = _joints(tmp_path / "out" / "joints.csv", range(6))
+    truth = _joints(seq / "truth" / "joints.csv", range(6))
+    # the model's extra key points are in joints.csv, and only the truth's are measured
+    assert len({j for _, j in est}) > len({j for _, j in truth}) == 11
+    errors = [np.linalg.norm(est[key] - truth[key]) for key in truth]
+    assert abs(summary["metrics"]["mpjpe_mm"] - np.nanmean(errors)) < 1e-2  # joints.csv keeps 0.001 mm
+
+
+def _noise_sequence(tmp_path_factory, tmp_path):
+    """The tiny wave scene's folder (calibration, meta) with every frame replaced by noise."""
+    import shutil
+
+    import cv2
+
+    seq = tmp_path / "noise"
+    shutil.copytree(tiny_scene(tmp_path_factory, "wave"), seq)
+    shutil.rmtree(seq / "truth")
+    rng = np.random.default_rng(0)
+    for png in sorted(seq.glob("*/0*.png")):
+        cv2.imwrite(str(png), rng.integers(0, 256, cv2.imread(str(png)).shape, dtype=np.uint8))
+    return seq
+
+
+def test_a_person_free_sequence_stops_naming_the_colours_tool_and_keeps_its_frames(tmp_path_factory, tmp_path,
+                                                                                    capsys):
+    import json
+
+    from torchmocap.track import main
+
+    seq = _noise_sequence(tmp_path_factory, tmp_path)
+    out = tmp_path / "out"
+    assert main([str(seq), "--out", str(out), "--particles", "40", "--overlay", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no shirt colour shows a person in any of the 30 frames")
+    assert "python -m torchmocap.colors" in err[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_done"] == 30 and "python -m torchmocap.colors" in summary["error"]
+    with open(out / "joints.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 30 * 11 and {r["state"] for r in rows} == {"searching"} and not any(r["x_mm"] for r in rows)
+    assert (out / "overlay.mp4").stat().st_size > 0  # the frames drawn without a model
+
+
+def test_a_person_free_sequence_with_fixed_colours_says_nothing_was_tracked(tmp_path_factory, tmp_path, capsys):
+    from torchmocap.config import save_config
+    from torchmocap.track import main
+
+    seq = _noise_sequence(tmp_path_factory, tmp_path)
+    save_config(replace_path(TrackConfig(), "tracker.learn_colors", False), tmp_path / "fixed.yaml")
+    assert main([str(seq), "--out", str(tmp_path / "out"), "--particles", "40", "--quiet",
+                 "--config", str(tmp_path / "fixed.yaml")]) == 0
+    assert "no frame was tracked (searching 30)" in capsys.readouterr().out
