@@ -9,15 +9,16 @@ torch.set_num_threads(min(2, os.cpu_count() or 1))
 REPO = Path(__file__).resolve().parents[1]
 
 
-def mocap_dir() -> Path | None:
-    """The CMU BVH folder (``shared/data/mocap`` beside the checkout) or None when absent."""
-    env = os.environ.get("TORCHMOCAP_MOCAP_DIR")
-    candidates = [Path(env)] if env else []
-    candidates += [REPO.parent / "shared" / "data" / "mocap"]
-    for c in candidates:
-        if c.is_dir() and any(c.glob("*.bvh")):
-            return c
-    return None
+def mocap_dir() -> Path:
+    """The BVH folder of the tests: ``$TORCHMOCAP_MOCAP_DIR`` when set, else the full CMU folder
+    beside the checkout when there, else the clips packaged with torchmocap (never None: the
+    tests that use it run on every clone)."""
+    from torchmocap.synth.mocap_data import ENV_VAR, mocap_folder
+
+    full = REPO.parent / "shared" / "data" / "mocap"
+    if not os.environ.get(ENV_VAR) and full.is_dir() and any(full.glob("*.bvh")):
+        return full
+    return mocap_folder()
 
 
 @pytest.fixture
@@ -39,3 +40,14 @@ def tiny_scene(tmp_path_factory, name):
         motion, level, seed = TINY_SCENES[name]
         make_scene(motion, level, 1.0, seed, out, width=160, height=120)
     return out
+
+
+def fixed_colours_config(folder: Path) -> str:
+    """A configuration file with ``tracker.learn_colors: false``, for CLI tests on frames with
+    nobody in them (with the colour search on, a sequence that ends without a shirt found is an
+    error naming the colours tool)."""
+    from torchmocap.config import TrackConfig, replace_path, save_config
+
+    path = Path(folder) / "fixed_colours.yaml"
+    save_config(replace_path(TrackConfig(), "tracker.learn_colors", False), path)
+    return str(path)

@@ -24,9 +24,8 @@ LAYERS = [  # bottom to top: a module may import from its own layer's package an
     ["torchmocap.pipeline"],
     ["torchmocap.evaluation"],
     ["torchmocap.cli_common"],  # the commands' shared options and error handling
-    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibration",
-     "torchmocap.calibrate"],
-    ["torchmocap"],  # the public API re-exports
+    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibrate"],
+    ["torchmocap", "torchmocap.calibration"],  # the public API re-exports; the old name of `calibrate stereo`
 ]
 RANK = {unit: rank for rank, units in enumerate(LAYERS) for unit in units}
 

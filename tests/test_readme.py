@@ -69,7 +69,7 @@ def test_readme_example_runs(tiny_scene, capsys):
     for r in results:
         assert r.keypoints_mm.shape == (11, 3)
         assert torch.isfinite(r.keypoints_mm).all() and torch.isfinite(r.q).all()
-        assert r.state in ("init", "tracking") and 0.0 <= r.confidence <= 1.0
+        assert r.state in ("searching", "tracking", "lost") and 0.0 <= r.confidence <= 1.0
     assert len(capsys.readouterr().out.splitlines()) == frames  # one printed line per frame
 
 

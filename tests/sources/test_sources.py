@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import fixed_colours_config
 from torchmocap.geometry import StereoRig, save_calib
 from torchmocap.imaging.colors import ColorError
 from torchmocap.sources import (DebugMaps, Frame, LiveStereoSource, ReadAhead, SequenceError, SideBySideSource,
@@ -282,13 +283,14 @@ def test_track_cli_side_by_side_with_debug_maps(tmp_path, calib, capsys):
     wr.release()
     out = tmp_path / "out"
     assert main(["--side-by-side", str(path), "--calib", str(calib), "--out", str(out), "--particles", "30",
-                 "--debug-maps", "2", "--quiet"]) == 0
+                 "--debug-maps", "2", "--quiet", "--config", fixed_colours_config(tmp_path)]) == 0
     assert (out / "poses.csv").read_text().count("\n") == 1 + 3
     assert sorted(p.name for p in (out / "maps").iterdir())[:3] == ["000000_gradient.png", "000000_shirt.png",
                                                                      "000000_skin.png"]
     assert len(list((out / "maps").iterdir())) == 6  # frames 0 and 2
     capsys.readouterr()
-    assert main(["--side-by-side", str(path), "--out", str(out), "--quiet"]) == 2
+    other = tmp_path / "other"  # a fresh OUT: the used one is refused before the options are checked
+    assert main(["--side-by-side", str(path), "--out", str(other), "--quiet"]) == 2
     assert "--side-by-side needs --calib CALIB.yaml" in capsys.readouterr().err
-    assert main([str(tmp_path), "--live", "0", "1", "--calib", str(calib), "--out", str(out), "--quiet"]) == 2
+    assert main([str(tmp_path / "seq"), "--live", "0", "1", "--calib", str(calib), "--out", str(other), "--quiet"]) == 2
     assert "give one input" in capsys.readouterr().err
