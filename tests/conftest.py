@@ -22,6 +22,16 @@ def mocap_dir() -> Path:
 
 
 @pytest.fixture
+def one_thread():
+    """Torch on one thread for the test (results that must not depend on the thread count, and
+    timing-free runs beside other jobs); the earlier count restored afterwards."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture
 def generator():
     return torch.Generator().manual_seed(0)
 

@@ -176,8 +176,11 @@ def test_video_that_decodes_fewer_frames_than_its_header_claims(tmp_path):
     claimed = int(cv2.VideoCapture(str(root / "left.mp4")).get(cv2.CAP_PROP_FRAME_COUNT))
     decoded = _decodable(root / "left.mp4")
     assert claimed == 10 and 0 < decoded < 10  # the file is what the test means
-    with pytest.warns(UserWarning, match=rf"left.mp4: the video's header claims 10 frames but {decoded} decode"):
+    with pytest.warns(UserWarning) as record:
         seq = open_sequence(root)
+    for side in ("left", "right"):  # one warning per video
+        assert any(f"{side}.mp4: the video's header claims 10 frames but {decoded} decode" in str(w.message)
+                   for w in record)
     assert seq.num_frames == decoded
     frames = list(seq)
     assert len(frames) == decoded and not any(f.missing for f in frames)

@@ -20,12 +20,7 @@ def scenes(tmp_path_factory):
     return {name: open_sequence(tiny_scene(tmp_path_factory, name)) for name in SCENES}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
