@@ -21,10 +21,11 @@ LAYERS = [  # bottom to top: a module may import from its own layer's package an
     ["torchmocap.config"],
     ["torchmocap.outputs"],
     ["torchmocap.viz"],
-    ["torchmocap.pipeline"],
+    ["torchmocap.pipeline", "torchmocap.refine"],  # refine: the refinement library (track passes it to the pipeline)
     ["torchmocap.evaluation"],
     ["torchmocap.cli_common"],  # the commands' shared options and error handling
-    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibrate"],
+    ["torchmocap.track", "torchmocap.evaluate", "torchmocap.export", "torchmocap.colors", "torchmocap.calibrate",
+     "torchmocap.refine.__main__"],  # a package's `python -m` entry (__main__) is a command of its own
     ["torchmocap", "torchmocap.calibration"],  # the public API re-exports; the old name of `calibrate stereo`
 ]
 RANK = {unit: rank for rank, units in enumerate(LAYERS) for unit in units}
@@ -37,6 +38,8 @@ def module_name(path: Path) -> str:
 
 def unit_of(module: str) -> str:
     """The layer unit of a module: ``torchmocap.x`` for ``torchmocap.x.y.z``."""
+    if module.endswith(".__main__"):  # a package's command (`python -m torchmocap.refine`): its own unit
+        return module
     parts = module.split(".")
     return ".".join(parts[:2])
 

@@ -42,7 +42,8 @@ def software_versions() -> dict:
 
 def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: int | None = None,
                    quiet: bool = False, log: Callable = print, overwrite: bool = False,
-                   stop: Callable[[], bool] | None = None, run_info: dict | None = None) -> dict:
+                   stop: Callable[[], bool] | None = None, run_info: dict | None = None,
+                   refiner: Callable | None = None) -> dict:
     """Track one sequence, writing outputs frame by frame; returns the summary dict.
 
     ``summary.json`` is written before the first frame (``"finished": false``) and again at the
@@ -64,6 +65,9 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
         log: where the line about removed files goes.
         overwrite: replace another run in ``out_dir``.
         stop: polled between frames; True ends the run (Ctrl-C / SIGTERM in the commands).
+        refiner: ``(tracker, left, right, result) -> result`` after each frame's step, e.g.
+            ``torchmocap.refine.online.FrameRefiner`` (``track --refine frame``); its
+            ``timings_ms`` stages join ``per_stage_ms``.
         run_info: manifest entries of the caller: ``command`` (argv), ``config_file``, ``calib``
             and ``video`` (the input files of a video or live source).
 
@@ -123,6 +127,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                         summary["interrupted"] = True
                         break
                     result = tracker.step(frame.left, frame.right, frame.index, frame.time_s)
+                    if refiner is not None:
+                        result = refiner(tracker, frame.left, frame.right, result)
                     if (color_note := tracker.take_color_note()) is not None:
                         log(color_note)  # which shirt colour the tracker took, once
                     writer.write(result)
@@ -133,7 +139,7 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                     est_q[frame.index] = result.q.numpy()
                     unconfident += not result.confident
                     for k, v in result.timings_ms.items():
-                        stage_ms[k].append(v)
+                        stage_ms.setdefault(k, []).append(v)
                     if overlay_writer is not None and not frame.missing:
                         text = f"{frame.index:4d} {result.state} conf {result.confidence:.2f}"
                         truth_k = truth[frame.index] if truth is not None else None

@@ -18,7 +18,10 @@ import torch
 
 from torchmocap.cli_common import StopSignals, add_config_options, positive_int, resolve_config, run_command
 from torchmocap.outputs.run_folder import check_output_folder
+from torchmocap.config import ConfigError
 from torchmocap.pipeline import report_summary, track_sequence
+from torchmocap.refine.offline import refine_run
+from torchmocap.refine.online import FrameRefiner
 from torchmocap.sources import add_source_options, open_cli_source
 from torchmocap.synth.scene import make_scene, scene_is_current
 
@@ -44,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--overlay", action="store_true", help="write overlay.mp4 (always on for the demo)")
     ap.add_argument("--max-frames", type=positive_int, default=None, help="track only the first frames")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--refine", choices=("frame", "trajectory"), default=None,
+                    help="frame: refine each frame's estimate by gradient steps on its frame (written in OUT); "
+                    "trajectory: after tracking, refine all frames jointly into OUT/refined/ (docs/refinement.md)")
     add_source_options(ap)  # --side-by-side, --live, --calib, --debug-maps
     return ap
 
@@ -62,7 +68,7 @@ def _track_demo(out: Path, cfg, args) -> dict:
     print(f"the scene stays there, with its ground truth: python -m torchmocap.export {out} --format plots "
           f"--truth {seq_dir}", flush=True)
     return track_sequence(seq_dir, out, cfg, overlay=True, max_frames=args.max_frames, quiet=args.quiet,
-                          overwrite=args.overwrite, stop=args.stop, run_info=args.run_info)
+                          overwrite=args.overwrite, stop=args.stop, run_info=args.run_info, refiner=_refiner(args))
 
 
 def _is_demo(args) -> bool:
@@ -112,13 +118,35 @@ def _run(args, argv) -> int:
         else:
             summary = track_sequence(source if source is not None else args.seq, out, cfg, overlay=args.overlay,
                                      max_frames=args.max_frames, quiet=args.quiet, overwrite=args.overwrite,
-                                     stop=stop, run_info=args.run_info)
+                                     stop=stop, run_info=args.run_info, refiner=_refiner(args))
     if summary["interrupted"]:
         print(f"interrupted after {summary['frames_done']} of {summary['frames_planned']} frames; "
               f"outputs in {out}/", file=sys.stderr)
         return stop.exit_code or 130
     report_summary(summary, out)
+    if args.refine == "trajectory":
+        _refine_trajectory(args, out)
     return 0
+
+
+def _refiner(args):
+    """``track --refine frame``: the per-frame refiner for ``track_sequence`` (else None);
+    refuses ``--refine trajectory`` without a sequence folder (SEQ or the demo's), before
+    tracking."""
+    if args.refine == "trajectory" and (args.side_by_side is not None or getattr(args, "live", None) is not None):
+        raise ConfigError("--refine trajectory needs a sequence folder SEQ (it reads the frames again); "
+                          "use --refine frame for videos and live cameras")
+    return FrameRefiner() if args.refine == "frame" else None
+
+
+def _refine_trajectory(args, out: Path) -> None:
+    """``track --refine trajectory``: the run in OUT refined jointly into OUT/refined/."""
+    seq = args.seq if args.seq is not None else out / DEMO_SCENE_DIR  # checked by _refiner: a folder or the demo
+    summary = refine_run(out, seq, out / "refined", "trajectory", overwrite=args.overwrite, log=print)
+    m = summary.get("metrics")
+    print(f"trajectory refinement: {summary['refine']['ms_per_frame']:.1f} ms a frame"
+          + (f", MPJPE {m['mpjpe_mm']:.1f} mm, PCK@100 {100 * m['pck100']:.1f}%" if m else "")
+          + f"; outputs in {out / 'refined'}/")
 
 
 if __name__ == "__main__":

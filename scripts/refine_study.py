@@ -1,0 +1,186 @@
+"""The refinement study (docs/refinement.md): filter alone, + per-frame refinement, + trajectory
+refinement, smoothing only, and N = 200 + per-frame refinement against N = 1000 without, on
+scenes of CMU clips the tracker was not tuned on.
+
+    python scripts/refine_study.py --mocap-dir DIR --out OUT [--clips cmu_002_01,...] [--levels clean,cluttered]
+
+Each clip is rendered (``torchmocap.synth.scene.make_scene``, 320 x 240, ``--seconds``, seed
+``--seed``) at the levels in turn (clip i at level i mod len(levels), or every level with
+``--all-levels``), tracked once at N = 1000 (each frame's step timed, its estimate refined
+in the same loop and timed beside it, the frame's evidence kept for the trajectory
+refinement) and once at N = 200 with per-frame refinement. Writes ``OUT/table.md``,
+``OUT/results.json`` and ``OUT/angles.png`` (the first clip's joint angles).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from torchmocap.config import TrackConfig, replace_path
+from torchmocap.metrics import summarise
+from torchmocap.refine import FrameEvidence, RefineSettings
+from torchmocap.refine.offline import refine_estimates
+from torchmocap.refine.online import FrameRefiner
+from torchmocap.sources import SequenceError, open_sequence
+from torchmocap.synth.scene import make_scene, scene_is_current
+from torchmocap.tracking import Tracker
+
+CLIPS = "cmu_002_01,cmu_003_01,cmu_005_05,cmu_006_04,cmu_007_03,cmu_005_09,cmu_002_02"
+"""Clips not used in tuning (those were 002_05, 005_02, 005_12, 006_02, 007_01 and the procedural motions)."""
+METHODS = ("filter N=1000", "+ per-frame", "+ trajectory", "smoothing only", "N=200 + per-frame")
+
+
+def track(seq, particles: int, refiner: FrameRefiner | None, keep_evidence: bool):
+    """One pass: ``(q [F, D], refined q [F, D] or None, evidence list, step ms [F], refine ms [F])``."""
+    cfg = replace_path(replace_path(TrackConfig(), "filter.particles", particles), "compute.device", "cpu")
+    tracker = Tracker(cfg, seq.rig, seq.subject, fps=seq.fps)
+    n, D = seq.num_frames, tracker.model.D
+    q, q_ref = torch.full((n, D), float("nan")), torch.full((n, D), float("nan"))
+    step_ms, refine_ms, evidence = np.full(n, np.nan), np.full(n, np.nan), []
+    for frame in seq.frames(0, n):
+        t0 = time.perf_counter()
+        result = tracker.step(frame.left, frame.right, frame.index, frame.time_s)
+        step_ms[frame.index] = (time.perf_counter() - t0) * 1e3
+        q[frame.index] = result.q
+        if keep_evidence:
+            ok = result.has_estimate and not frame.missing
+            evidence.append((tracker.image_maps(np.stack((frame.left, frame.right))), result.blobs) if ok else None)
+        if refiner is not None:
+            refined = refiner(tracker, frame.left, frame.right, result)
+            q_ref[frame.index] = refined.q
+            refine_ms[frame.index] = refined.timings_ms.get("refine", np.nan)
+    return tracker, q, (q_ref if refiner is not None else None), evidence, step_ms, refine_ms
+
+
+def measures(tracker, q: torch.Tensor, truth: np.ndarray) -> dict:
+    with torch.no_grad():
+        kp = tracker.model.keypoints(torch.nan_to_num(q)).numpy()
+    kp[~torch.isfinite(q).all(-1).numpy()] = np.nan
+    m = summarise(kp, truth, tracker.model.keypoint_names)
+    return {"mpjpe_mm": m["mpjpe_mm"], "pck100": m["pck100"], "jitter_mm": m["jitter_mm"]}
+
+
+def study_scene(seq_dir: Path, settings: RefineSettings) -> tuple[dict, dict]:
+    seq = open_sequence(seq_dir)
+    truth = seq.truth_joints_mm
+    out, curves = {}, {}
+    tracker, q, q_frame, evidence, step_ms, refine_ms = track(seq, 1000, FrameRefiner(settings), True)
+    t0 = time.perf_counter()
+    q_traj = refine_estimates(tracker, q, evidence, "trajectory", settings, seq.fps)
+    traj_ms = (time.perf_counter() - t0) * 1e3 / len(q)
+    t0 = time.perf_counter()
+    q_smooth = refine_estimates(tracker, q, evidence, "smooth", settings, seq.fps)
+    smooth_ms = (time.perf_counter() - t0) * 1e3 / len(q)
+    filt = np.nanmedian(step_ms)
+    ref = np.nanmedian(refine_ms)
+    out["filter N=1000"] = {**measures(tracker, q, truth), "ms": filt}
+    out["+ per-frame"] = {**measures(tracker, q_frame, truth), "ms": filt + ref, "refine_ms": ref}
+    out["+ trajectory"] = {**measures(tracker, q_traj, truth), "ms": filt + traj_ms, "refine_ms": traj_ms}
+    out["smoothing only"] = {**measures(tracker, q_smooth, truth), "ms": filt + smooth_ms, "refine_ms": smooth_ms}
+    tracker200, _, q200, _, step200, refine200 = track(seq, 200, FrameRefiner(settings), False)
+    ref200 = np.nanmedian(refine200)
+    out["N=200 + per-frame"] = {**measures(tracker200, q200, truth), "ms": np.nanmedian(step200) + ref200,
+                                "refine_ms": ref200}
+    names = tracker.model.dof_names
+    curves = {"dofs": names, "truth": seq.truth_poses[1].tolist(), "filter": q.tolist(), "trajectory": q_traj.tolist(),
+              "fps": seq.fps}
+    seq.close()
+    return out, curves
+
+
+def table(results: dict) -> str:
+    rows = ["| method | MPJPE mm | PCK@100 % | jitter excess mm | ms / frame (refinement alone) |",
+            "|---|---:|---:|---:|---:|"]
+    for method in METHODS:
+        per = [r[method] for r in results.values()]
+        mean = {k: float(np.nanmean([p.get(k, np.nan) for p in per])) for k in ("mpjpe_mm", "pck100", "jitter_mm",
+                                                                               "ms", "refine_ms")}
+        extra = f" ({mean['refine_ms']:.1f})" if np.isfinite(mean["refine_ms"]) else ""
+        rows.append(f"| {method} | {mean['mpjpe_mm']:.1f} | {100 * mean['pck100']:.1f} | {mean['jitter_mm']:.1f} | "
+                    f"{mean['ms']:.1f}{extra} |")
+    rows += ["", "| scene | " + " | ".join(METHODS) + " |", "|---|" + "---:|" * len(METHODS)]
+    for scene, r in results.items():
+        rows.append(f"| {scene} | " + " | ".join(f"{r[m]['mpjpe_mm']:.1f} / {r[m]['jitter_mm']:.1f}" for m in METHODS)
+                    + " |")
+    return "\n".join(rows) + "\n"
+
+
+def plot(curves: dict, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dofs = ["right_shoulder_flex", "right_elbow", "left_shoulder_flex", "left_elbow"]
+    t = np.arange(len(curves["truth"])) / curves["fps"]
+    fig, axes = plt.subplots(len(dofs), 1, figsize=(8, 8), sharex=True)
+    for ax, name in zip(axes, dofs):
+        j = curves["dofs"].index(name)
+        for key, style in (("truth", "k-"), ("filter", "C1-"), ("trajectory", "C0-")):
+            ax.plot(t, np.degrees(np.asarray(curves[key], dtype=float)[:, j]), style, lw=1.2,
+                    label={"truth": "truth", "filter": "filter alone", "trajectory": "+ trajectory refinement"}[key])
+        ax.set_ylabel(f"{name} (deg)", fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title, fontsize=9)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mocap-dir", required=True, type=Path, help="folder of the CMU BVH clips")
+    ap.add_argument("--clips", default=CLIPS, help="comma-separated clip names (files CLIP.bvh)")
+    ap.add_argument("--levels", default="clean,cluttered")
+    ap.add_argument("--all-levels", action="store_true", help="every clip at every level (default: alternate)")
+    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--seed", type=int, default=7, help="scene seed (the tuning used 0-2)")
+    ap.add_argument("--scenes", type=Path, default=None, help="where scenes are rendered (default OUT/scenes)")
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    args.out.mkdir(parents=True, exist_ok=True)
+    scenes_dir = args.scenes or args.out / "scenes"
+    levels = args.levels.split(",")
+    clips = args.clips.split(",")
+    jobs = [(c, lv) for c in clips for lv in levels] if args.all_levels else \
+        [(c, levels[i % len(levels)]) for i, c in enumerate(clips)]
+    settings = RefineSettings()
+    results, first = {}, None
+    for clip, level in jobs:
+        spec = str(args.mocap_dir / f"{clip}.bvh")
+        seq_dir = scenes_dir / f"{clip}_{level}"
+        if not scene_is_current(seq_dir, spec, level, args.seconds, args.seed):
+            make_scene(spec, level, args.seconds, args.seed, seq_dir)
+        cached = args.out / "scenes_done" / f"{seq_dir.name}.json"  # a rerun skips the scenes done
+        t0 = time.perf_counter()
+        if cached.is_file():
+            results[seq_dir.name], curves = json.loads(cached.read_text())
+        else:
+            try:
+                results[seq_dir.name], curves = study_scene(seq_dir, settings)
+            except SequenceError as exc:  # e.g. the shirt never in view: the scene is left out, and said so
+                print(f"{seq_dir.name}: left out ({exc})", flush=True)
+                continue
+            cached.parent.mkdir(exist_ok=True)
+            cached.write_text(json.dumps([results[seq_dir.name], curves]))
+        first = first or (seq_dir.name, curves)
+        print(seq_dir.name, f"{time.perf_counter() - t0:.0f} s",
+              {m: round(r["mpjpe_mm"], 1) for m, r in results[seq_dir.name].items()}, flush=True)
+    (args.out / "results.json").write_text(json.dumps({"results": results, "settings": settings.__dict__,
+                                                       "threads": args.threads, "seed": args.seed}, indent=1))
+    (args.out / "table.md").write_text(table(results))
+    plot(first[1], args.out / "angles.png", f"{first[0]}: joint angles")
+    print(table(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

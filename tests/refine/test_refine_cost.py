@@ -1,0 +1,106 @@
+"""The refinement cost and the per-frame and trajectory refinement on a rendered frame."""
+
+import numpy as np
+import pytest
+import torch
+
+from torchmocap.config import TrackConfig, replace_path
+from torchmocap.refine import FrameCost, FrameEvidence, RefineSettings, refine_poses, refine_trajectory
+from torchmocap.sources import open_sequence
+from torchmocap.synth.scene import make_scene
+from torchmocap.tracking import Tracker
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """1 s of the procedural wave at 320 x 240 (at 160 x 120 the hands' blobs are mostly missed
+    and the edges too coarse to pull a pose back)."""
+    out = tmp_path_factory.mktemp("refine") / "wave"
+    make_scene("procedural:wave", "clean", 1.0, 3, out)
+    return out
+
+
+def _setup(scene, frames=(10,)):
+    """A tracker on the scene (CPU, 100 particles), the frames' evidence and true poses ``[F, D]``."""
+    seq = open_sequence(scene)
+    cfg = replace_path(replace_path(TrackConfig(), "compute.device", "cpu"), "filter.particles", 100)
+    tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
+    found = []
+    for k in frames:
+        frame = seq[k]
+        maps = tracker.image_line(torch.from_numpy(np.stack((frame.left, frame.right))).permute(0, 3, 1, 2))
+        found.append((maps, tracker.blob_search.detector(maps.skin)))
+    truth = torch.from_numpy(seq.truth_poses[1][list(frames)]).float()
+    return tracker, FrameEvidence.stack(found), truth
+
+
+def _perturbation(D, generator, angle_rad=0.12, root_mm=40.0):
+    d = angle_rad * torch.randn(D, generator=generator)
+    d[:3] = root_mm * torch.randn(3, generator=generator)
+    return d
+
+
+def test_frame_cost_gradcheck_float64(scene):
+    """gradcheck of the cost w.r.t. q through FK, projection with lens distortion and bilinear
+    grid_sample, in float64 (the scene's cameras have distortion)."""
+    tracker, evidence, truth = _setup(scene)
+    assert tracker.sampler.has_distortion
+    tracker.model.double()
+    tracker.sampler.double()
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    evidence = evidence.to(torch.float64)
+    gen = torch.Generator().manual_seed(3)
+    # two poses near the truth, inside the limits (the soft limits are quadratic beyond them)
+    q = (truth.double() + torch.stack([_perturbation(17, gen, 0.05, 15.0).double() for _ in range(2)]))[None]
+    assert bool(((q > tracker.model.lower) & (q < tracker.model.upper)).all())
+    prior = truth.double() + 0.02
+    q.requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: cost(x, evidence, prior), (q,), eps=1e-6, atol=1e-5, rtol=1e-4)
+    # the image terms take part: the likelihood alone has a gradient in the root and the arms
+    (g,) = torch.autograd.grad(cost.log_likelihood(q, evidence).sum(), q)
+    assert bool((g[0, :, :3].abs() > 0).all()) and float(g[0, :, 7:].abs().sum()) > 0
+
+
+def _keypoint_error_mm(model, q, truth):
+    with torch.no_grad():
+        return float((model.keypoints(q) - model.keypoints(truth)).norm(dim=-1).mean())
+
+
+def test_per_frame_refinement_converges_towards_the_truth(scene):
+    """From perturbed poses, with the prior towards the perturbed pose (the filter's estimate),
+    the key point error drops by more than a factor 1.5 (measured: 120 -> 70 mm, 1.7x)."""
+    tracker, evidence, truth = _setup(scene, frames=(8, 12, 16, 20))
+    gen = torch.Generator().manual_seed(5)
+    start = tracker.model.clamp(truth + torch.stack([_perturbation(17, gen) for _ in range(len(truth))]))
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings(prior_scale=6.0))
+    q, c = refine_poses(cost, start[:, None], evidence, start, steps=40)
+    before = _keypoint_error_mm(tracker.model, start, truth)
+    after = _keypoint_error_mm(tracker.model, q, truth)
+    assert before > 40.0
+    assert after < before / 1.5, (before, after)
+    # the returned pose is the best met: never above the starting pose's cost
+    assert bool((c <= cost(start[:, None], evidence, start)[:, 0] + 1e-4).all())
+
+
+def test_trajectory_refinement_towards_the_truth_and_smooth(scene):
+    """All frames jointly: the error drops (more than 1.5x), the acceleration shrinks, and a
+    frame without an estimate (NaN) is filled by the smoothness and marked invalid."""
+    frames = tuple(range(6, 22))
+    tracker, evidence, truth = _setup(scene, frames=frames)
+    gen = torch.Generator().manual_seed(7)
+    start = tracker.model.clamp(truth + torch.stack([_perturbation(17, gen, 0.08, 25.0) for _ in frames]))
+    start[5] = float("nan")
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings(prior_scale=6.0, trajectory_steps=60))
+    q, valid = refine_trajectory(cost, start, evidence, fps=30.0)
+    assert valid.tolist() == [i != 5 for i in range(len(frames))]
+    assert bool(torch.isfinite(q).all())
+    keep = valid.numpy()
+    before = _keypoint_error_mm(tracker.model, start[keep], truth[keep])
+    after = _keypoint_error_mm(tracker.model, q[keep], truth[keep])
+    assert after < before / 1.5, (before, after)
+    # the filled frame lies near the truth too (between its neighbours)
+    assert _keypoint_error_mm(tracker.model, q[5:6], truth[5:6]) < before
+    acc = lambda x: float((x[2:] - 2 * x[1:-1] + x[:-2])[:, 3:].abs().mean())  # noqa: E731
+    filled = start.clone()
+    filled[5] = 0.5 * (start[4] + start[6])
+    assert acc(q) < 0.5 * acc(filled)

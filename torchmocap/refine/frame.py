@@ -1,0 +1,86 @@
+"""Per-frame refinement: a few Adam steps on the refinement cost from the filter's estimate.
+
+``refine_poses(cost, q0 [F, B, D], evidence, q_prior [F, D])`` refines B starting poses on each
+of F frames at once (the estimate and the filter's best particles) and returns, per frame, the
+pose of lowest cost met on the way (the starting poses included, so the cost never rises).
+The optimiser is Adam written out on tensors, in each DOF's motion-noise units (a step of
+``step_sigmas`` noise sigmas at most): no host synchronisation inside the loop (no ``.item()``,
+no branching on tensor values), the same code on CPU and GPU, in the dtype of ``q0``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchmocap.refine.cost import FrameCost, FrameEvidence
+
+__all__ = ["AdamSteps", "refine_poses", "candidate_poses"]
+
+
+class AdamSteps:
+    """Adam on a tensor ``z`` (no ``torch.optim``: no host reads of a step counter).
+
+    Args:
+        z: the parameter (updated in place, no autograd history).
+        lr: the learning rate (units of z).
+    """
+
+    def __init__(self, z: torch.Tensor, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
+        self.z, self.lr, self.betas, self.eps = z, lr, betas, eps
+        self.m = torch.zeros_like(z)
+        self.v = torch.zeros_like(z)
+        self.t = 0
+
+    @torch.no_grad()
+    def step(self, grad: torch.Tensor) -> None:
+        b1, b2 = self.betas
+        self.t += 1
+        self.m.mul_(b1).add_(grad, alpha=1 - b1)
+        self.v.mul_(b2).addcmul_(grad, grad, value=1 - b2)
+        m_hat = self.m / (1 - b1 ** self.t)
+        v_hat = self.v / (1 - b2 ** self.t)
+        self.z.sub_(self.lr * m_hat / (v_hat.sqrt() + self.eps))
+
+
+def candidate_poses(estimate: torch.Tensor, particles: torch.Tensor | None, log_w: torch.Tensor | None,
+                    count: int) -> torch.Tensor:
+    """``[B, D]`` starting poses: the estimate ``[D]`` and the ``count - 1`` particles
+    ``[N, D]`` of highest log-weight ``log_w [N]`` (fewer when the filter has fewer)."""
+    if count <= 1 or particles is None or log_w is None:
+        return estimate[None]
+    k = min(count - 1, particles.shape[0])
+    best = log_w.topk(k).indices
+    return torch.cat((estimate[None], particles[best].to(estimate)))
+
+
+def refine_poses(cost: FrameCost, q0: torch.Tensor, evidence: FrameEvidence, q_prior: torch.Tensor | None,
+                 steps: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Refine ``q0 [F, B, D]`` on F frames (``evidence``), towards ``q_prior [F, D]``.
+
+    Returns:
+        ``(q [F, D], cost [F])``: per frame, the pose of lowest cost among all B rows and all
+        iterates (the starting poses included), and its cost.
+    """
+    steps = cost.settings.steps if steps is None else steps
+    F, B, D = q0.shape
+    scale = cost.model.noise_sigma.to(q0)  # [D]: rad or mm per unit of z
+    q0 = q0.detach()
+    z = torch.zeros_like(q0)
+    adam = AdamSteps(z, cost.settings.step_sigmas)
+    best_q = q0.clone()
+    best_c = torch.full((F, B), float("inf"), dtype=q0.dtype, device=q0.device)
+    for _ in range(steps + 1):
+        zg = z.detach().requires_grad_(True)
+        q = q0 + zg * scale
+        c = cost(q, evidence, q_prior)  # [F, B]
+        with torch.no_grad():
+            better = c < best_c
+            best_c = torch.where(better, c, best_c)
+            best_q = torch.where(better[..., None], q, best_q)
+        if adam.t == steps:  # the last iterate: scored, not stepped (a Python counter, no tensor read)
+            break
+        (grad,) = torch.autograd.grad(c.sum(), zg)
+        adam.step(grad)
+    row = best_c.argmin(-1)  # [F]
+    pick = torch.arange(F, device=q0.device)
+    return best_q[pick, row], best_c[pick, row]
