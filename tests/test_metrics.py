@@ -133,3 +133,13 @@ def test_summarise_never_initialised():
     assert out["frames_to_init"] == 5 and out["lost_frames_after_init"] == 0
     assert math.isnan(out["mpjpe_after_init_mm"]) and math.isnan(out["jitter_mm"])
     assert "elbow_angle_error_deg" not in out
+
+
+def test_summarise_counts_the_frames_with_an_estimate():
+    truth = _truth(T=6, K=2)
+    est = truth.copy()
+    est[:3] = np.nan  # searching: no estimate
+    est[4, 1] = np.nan  # one joint without an estimate: the frame is not fully estimated
+    out = summarise(est, truth, ["a", "b"])
+    assert out["frames"] == 6 and out["frames_with_estimate"] == 2
+    assert out["mpjpe_mm"] == pytest.approx(0.0)  # over the frames with an estimate, as documented

@@ -5,7 +5,7 @@ C3D (biomechanics tools), wide CSV, JSON, and pictures; optionally smoothed firs
         [--units mm|cm|m] [--smooth butterworth --cutoff HZ [--order 4]] [--truth SEQ]
 
 OUT is the tracker's output folder: ``poses.csv`` (frame,time_s,<dof names>,confidence,state),
-``joints.csv`` (frame,joint,x_mm,y_mm,z_mm; left camera frame) and ``config.yaml`` (the body
+``joints.csv`` (frame,joint,x_mm,y_mm,z_mm,state; left camera frame) and ``config.yaml`` (the body
 model). The subject's measurements come from ``--subject``, else ``OUT/subject.yaml``, else the
 ``subject.yaml`` of the sequence named in ``OUT/summary.json``, else the bone lengths are
 measured from ``joints.csv`` (constant in a run); the command prints which one it used. The BVH
@@ -39,12 +39,14 @@ The work is done by ``torchmocap.outputs`` (reader, formats, smoothing) and
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
 from torchmocap.cli_common import USER_ERRORS, positive_float, positive_int, run_command
 from torchmocap.outputs import (UNIT_SCALE, ExportError, check_model, filled_dofs, load_run, read_truth_poses,
                                 write_bvh, write_c3d, write_json, write_trc, write_wide_csv)
+from torchmocap.outputs.run_folder import guard_export_target
 
 __all__ = ["build_parser", "main", "DEFAULT_NAMES", "DEFAULT_UNITS"]
 
@@ -92,6 +94,15 @@ def _check_options(args) -> None:
         raise ExportError("--truth applies to --format plots only")
 
 
+def _sequence_of(run_folder) -> str | None:
+    """The sequence folder that ``OUT/summary.json`` names, if any."""
+    try:
+        sequence = json.loads((Path(run_folder) / "summary.json").read_text()).get("sequence")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return sequence if isinstance(sequence, str) else None
+
+
 def _export(args) -> int:
     _check_options(args)
     if args.truth is not None:
@@ -104,6 +115,7 @@ def _export(args) -> int:
         run, report = smooth_run(raw, args.cutoff, args.order, args.fps)
         print(report.describe())
     target = Path(args.output) if args.output else Path(args.out) / DEFAULT_NAMES[args.format]
+    guard_export_target(target, args.out, [args.truth, _sequence_of(args.out)])
     units = args.units or DEFAULT_UNITS.get(args.format, "mm")
     rate = args.fps or run.fps
     if args.format == "bvh":

@@ -76,6 +76,9 @@ def summarise(est: np.ndarray, truth: np.ndarray, joint_names, est_q: np.ndarray
     start = min(t0, len(frame_err))
     out = {
         "frames": int(len(frame_err)),
+        # MPJPE, per joint and PCK are over the frames with an estimate; this says how many
+        # had one (searching and missing frames have none)
+        "frames_with_estimate": int(np.isfinite(np.asarray(est, dtype=float)).all(axis=(-2, -1)).sum()),
         "mpjpe_mm": mpjpe_mm(est, truth),
         "mpjpe_after_init_mm": mpjpe_mm(est, truth, start) if start < len(frame_err) else float("nan"),
         "per_joint_mm": dict(zip(joint_names, map(float, per_joint_error_mm(est, truth)))),

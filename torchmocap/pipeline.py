@@ -215,7 +215,9 @@ def report_summary(summary: dict, out: Path, log: Callable = print) -> None:
     if m:
         log(f"MPJPE {m['mpjpe_mm']:.1f} mm (after initialisation {m['mpjpe_after_init_mm']:.1f} mm), "
             f"PCK@100 {100 * m['pck100']:.1f}%, initialised at frame {m['frames_to_init']}, "
-            f"lost frames after init {m['lost_frames_after_init']}")
+            f"lost frames after init {m['lost_frames_after_init']}"
+            + (f"; {m['frames_with_estimate']} of {m['frames']} frames have an estimate (the measures are over "
+               f"those)" if m.get("frames_with_estimate", m["frames"]) < m["frames"] else ""))
     states = summary.get("states") or {}
     if summary.get("frames") and not states.get("tracking"):
         log("no frame was tracked (" + ", ".join(f"{k} {v}" for k, v in states.items()) + ")"

@@ -54,9 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _track_demo(out: Path, cfg, args) -> dict:
+def _render_demo(out: Path, args) -> Path:
     """Render :data:`DEFAULT_SCENE` into ``OUT/demo_scene`` (unless a complete one of the same
-    settings is there) and track it with the overlay. The scene stays, ground truth included."""
+    settings is there); returns the folder. The scene stays, ground truth included."""
     seq_dir = out / DEMO_SCENE_DIR
     scene = (DEFAULT_SCENE["motion"], DEFAULT_SCENE["level"], DEFAULT_SCENE["seconds"], DEFAULT_SCENE["seed"])
     what = f"the demo scene ({scene[0]}, {scene[1]}, {scene[2]:.0f} s)"
@@ -67,8 +67,7 @@ def _track_demo(out: Path, cfg, args) -> dict:
         make_scene(*scene, seq_dir, progress=None if args.quiet else True)
     print(f"the scene stays there, with its ground truth: python -m torchmocap.export {out} --format plots "
           f"--truth {seq_dir}", flush=True)
-    return track_sequence(seq_dir, out, cfg, overlay=True, max_frames=args.max_frames, quiet=args.quiet,
-                          overwrite=args.overwrite, stop=args.stop, run_info=args.run_info, refiner=_refiner(args))
+    return seq_dir
 
 
 def _is_demo(args) -> bool:
@@ -77,12 +76,13 @@ def _is_demo(args) -> bool:
 
 
 def _holds_demo_run(out: Path) -> bool:
-    """Whether ``out`` holds a run of the demo (its summary.json names ``OUT/demo_scene``)."""
+    """Whether ``out`` holds a run of the demo: its summary.json names a ``demo_scene`` folder
+    that lies in ``out`` (the name as written, relative to wherever the demo ran)."""
     try:
         sequence = json.loads((out / "summary.json").read_text()).get("sequence")
     except (OSError, ValueError, AttributeError):
         return False
-    return isinstance(sequence, str) and Path(sequence).resolve() == (out / DEMO_SCENE_DIR).resolve()
+    return isinstance(sequence, str) and Path(sequence).name == DEMO_SCENE_DIR and (out / DEMO_SCENE_DIR).is_dir()
 
 
 def main(argv=None) -> int:
@@ -108,17 +108,17 @@ def _run(args, argv) -> int:
     check_output_folder(out, [args.seq] if args.seq else [], overwrite=args.overwrite)
     args.run_info = {"command": ["python", "-m", "torchmocap.track", *argv], "config_file": args.config,
                      "calib": args.calib, "video": args.side_by_side}
+    refiner = _refiner(args)
+    demo = _is_demo(args)
+    # the demo renders before the signal handlers: Ctrl-C there ends the command at once
+    seq = _render_demo(out, args) if demo else args.seq
     # Ctrl-C / SIGTERM: stop after the current frame (with --live, the camera source takes
     # Ctrl-C over: it ends the stream, a normal end); the old handlers come back afterwards
     with StopSignals() as stop:
-        args.stop = stop
         source = open_cli_source(args, cfg, out)  # --side-by-side, --live, --debug-maps; None otherwise
-        if source is None and args.seq is None:
-            summary = _track_demo(out, cfg, args)
-        else:
-            summary = track_sequence(source if source is not None else args.seq, out, cfg, overlay=args.overlay,
-                                     max_frames=args.max_frames, quiet=args.quiet, overwrite=args.overwrite,
-                                     stop=stop, run_info=args.run_info, refiner=_refiner(args))
+        summary = track_sequence(source if source is not None else seq, out, cfg, overlay=args.overlay or demo,
+                                 max_frames=args.max_frames, quiet=args.quiet, overwrite=args.overwrite,
+                                 stop=stop, run_info=args.run_info, refiner=refiner)
     if summary["interrupted"]:
         print(f"interrupted after {summary['frames_done']} of {summary['frames_planned']} frames; "
               f"outputs in {out}/", file=sys.stderr)

@@ -5,6 +5,7 @@ only those), an OUT inside SEQ or that is a file is refused; the run manifest of
 import csv
 import hashlib
 import json
+from pathlib import Path
 
 import pytest
 
@@ -120,3 +121,40 @@ def test_manifest_hashes_and_subject(tmp_path_factory, tmp_path, capsys):
     assert s["command"] == ["python", "-m", "torchmocap.track", *argv] and s["particles"] == 120
     assert s["started_utc"] <= s["ended_utc"] and s["versions"]["torchmocap"]
     assert load_subject(out / "subject.yaml") == load_subject(seq / "subject.yaml")
+
+
+def test_export_never_replaces_the_run_or_writes_into_the_sequence(tmp_path, capsys):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_export import make_run
+
+    from torchmocap.export import main as export_main
+
+    make_run(tmp_path / "run")
+    before = (tmp_path / "run" / "joints.csv").read_bytes()
+    for name in ("joints.csv", "poses.csv", "summary.json", "config.yaml", "subject.yaml"):
+        assert export_main([str(tmp_path / "run"), "--format", "csv", "--output", str(tmp_path / "run" / name)]) == 2
+        assert "is the run's own" in capsys.readouterr().err
+    assert (tmp_path / "run" / "joints.csv").read_bytes() == before
+    seq = tmp_path / "seq"  # the run's sequence, as its summary.json names it
+    (seq / "truth").mkdir(parents=True)
+    (tmp_path / "run" / "summary.json").write_text(json.dumps({"sequence": str(seq)}))
+    assert export_main([str(tmp_path / "run"), "--format", "trc", "--output", str(seq / "truth" / "poses.csv")]) == 2
+    assert "is inside the sequence folder" in capsys.readouterr().err
+    assert not (seq / "truth" / "poses.csv").exists()
+    assert export_main([str(tmp_path / "run"), "--format", "trc", "--output", str(tmp_path / "j.trc")]) == 0
+
+
+def test_overwrite_also_removes_the_refined_run_inside(tmp_path):
+    from torchmocap.outputs.run_folder import prepare_output_folder
+
+    out = tmp_path / "out"
+    for folder in (out, out / "refined"):
+        folder.mkdir(parents=True, exist_ok=True)
+        for name in ("poses.csv", "joints.csv", "summary.json"):
+            (folder / name).write_text("x")
+    (out / "refined" / "notes.txt").write_text("mine")
+    removed = prepare_output_folder(out, overwrite=True, log=lambda _: None)
+    assert {p.relative_to(out).as_posix() for p in removed} >= {"refined/poses.csv", "refined/summary.json"}
+    assert sorted(p.name for p in (out / "refined").iterdir()) == ["notes.txt"]  # a user's file stays

@@ -247,3 +247,16 @@ def test_grey_videos_are_an_error_naming_the_video(tmp_path):
         wr.release()
     with pytest.raises(SequenceError, match=r"right.mp4: the images have no colour"):
         open_sequence(root)
+
+
+def test_numbers_that_jump_like_time_stamps_are_an_error_before_any_range_is_built(tmp_path):
+    import time
+
+    names = {"000100.png": 0, "000101.png": 1, "20240101120000.png": 2}
+    root = _seq(tmp_path / "s", names, names)
+    t0 = time.perf_counter()
+    for allow_gaps in (False, True):
+        with pytest.raises(SequenceError, match=r"20240101120000\.png: the frame numbers jump from "
+                                                r"101 .* are the numbers time stamps"):
+            open_sequence(root, allow_gaps=allow_gaps)
+    assert time.perf_counter() - t0 < 5.0  # no range of ~10^5 numbers per camera and no frame read

@@ -12,8 +12,8 @@ import re
 from pathlib import Path
 from typing import Callable, Iterable
 
-__all__ = ["RUN_FILES", "RUN_FOLDERS", "EVALUATION_FILES", "OutputFolderError", "check_output_folder",
-           "owned_files", "prepare_output_folder"]
+__all__ = ["RUN_FILES", "RUN_FOLDERS", "RUN_INPUT_FILES", "REFINED_DIR", "EVALUATION_FILES", "OutputFolderError",
+           "check_output_folder", "guard_export_target", "owned_files", "prepare_output_folder"]
 
 RUN_FILES = ("poses.csv", "joints.csv", "summary.json", "config.yaml", "subject.yaml", "overlay.mp4",
              "motion.bvh", "joints.trc", "joints.c3d", "joints_wide.csv", "joints.json")
@@ -23,6 +23,12 @@ RUN_FOLDERS = {"maps": re.compile(r"\d{6}_(gradient|shirt|skin)\.png"),
                "plots": re.compile(r"(dofs|skeleton)\.(png|mp4|gif)")}
 """Folders of a run, with the names of the files written into them (``--debug-maps``, the plots
 export)."""
+
+REFINED_DIR = "refined"
+"""``track --refine trajectory``'s refined run inside OUT (a run folder of its own)."""
+
+RUN_INPUT_FILES = ("poses.csv", "joints.csv", "summary.json", "config.yaml", "subject.yaml")
+"""The run files that the exports read (an export may never replace them)."""
 
 EVALUATION_FILES = ("results.json", "results.csv", "results.md", "config.yaml", "per_joint.png")
 """The files of ``python -m torchmocap.evaluate`` in its OUT, besides ``error_over_time_*.png``
@@ -43,7 +49,25 @@ def _run_files(folder: Path) -> list[Path]:
     for sub, pattern in RUN_FOLDERS.items():
         if (folder / sub).is_dir():
             found += sorted(p for p in (folder / sub).iterdir() if p.is_file() and pattern.fullmatch(p.name))
+    if (folder / REFINED_DIR).is_dir():  # track --refine trajectory: a run of its own inside the run
+        found += _run_files(folder / REFINED_DIR)
     return found
+
+
+def guard_export_target(target, run_folder, inputs: Iterable = ()) -> None:
+    """Refuse an export file that would replace one of the run's own files (what every export
+    reads) or land inside an input sequence (its truth/ included).
+
+    Raises:
+        OutputFolderError: naming the target and why.
+    """
+    target, run_folder = Path(target).resolve(), Path(run_folder).resolve()
+    if target.parent == run_folder and target.name in RUN_INPUT_FILES:
+        raise OutputFolderError(f"--output {target}: is the run's own {target.name}, which every export reads; "
+                                f"choose another --output")
+    for seq in inputs:
+        if seq is not None and Path(seq).is_dir() and _inside(target, Path(seq).resolve()):
+            raise OutputFolderError(f"--output {target}: is inside the sequence folder {seq}; choose another --output")
 
 
 def owned_files(out, kind: str = "run") -> list[Path]:

@@ -39,8 +39,10 @@ from torchmocap.outputs.errors import ExportError
 __all__ = ["INVALID_STATES", "Smoothing", "butterworth_zero_phase", "valid_runs", "butterworth_gain",
            "min_frames", "padlen", "smooth_run"]
 
-INVALID_STATES = ("missing", "searching")
-"""Run states (poses.csv's ``state``) of frames without an estimate: never filtered, never used."""
+INVALID_STATES = ("missing",)
+"""Run states (poses.csv's ``state``) of frames never filtered nor used. A ``searching`` frame
+has an estimate in the start-up search (finite values, filtered like the others) and none
+before a person is found (empty cells: left out by the finiteness test)."""
 
 
 class Smoothing(NamedTuple):

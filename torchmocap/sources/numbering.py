@@ -25,6 +25,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from torchmocap.sources.base import SequenceError
 
 __all__ = ["FramePairs", "frame_number", "number_files", "pair_by_number"]
@@ -91,6 +93,11 @@ def _offset(left: dict[int, Path], right: dict[int, Path]) -> int | None:
     return None
 
 
+MAX_GAP_FRAMES = 100_000
+"""The largest gap in the frame numbering that is taken as lost frames (an hour at 30 Hz);
+a larger jump means the numbers are not frame numbers."""
+
+
 def pair_by_number(ldir: Path, rdir: Path, left_files: list[Path], right_files: list[Path],
                    allow_gaps: bool = False) -> FramePairs:
     """Pair the left and right files by frame number (the module docstring gives the rules).
@@ -103,6 +110,15 @@ def pair_by_number(ldir: Path, rdir: Path, left_files: list[Path], right_files: 
     left, right = number_files(left_files), number_files(right_files)
     first = min(next(iter(left)), next(iter(right)))
     last = max(next(reversed(left)), next(reversed(right)))
+    known = np.array(sorted({*left, *right}))
+    jumps = np.diff(known)
+    if len(jumps) and jumps.max() > MAX_GAP_FRAMES:  # before a range of that size is built
+        k = int(jumps.argmax())
+        a, b = int(known[k]), int(known[k + 1])
+        both = {**right, **left}
+        raise SequenceError(f"{both[b]}: the frame numbers jump from {a} ({both[a].name}) to {b}, a gap of "
+                            f"{b - a - 1} frames (over {MAX_GAP_FRAMES}, even with --allow-gaps): are the numbers "
+                            f"time stamps? rename the files 000000, 000001, ... in capture order")
     numbers = list(range(first, last + 1))
     pairs = FramePairs(numbers, [left.get(n) for n in numbers], [right.get(n) for n in numbers])
     if allow_gaps or not pairs.incomplete:

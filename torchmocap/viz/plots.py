@@ -24,6 +24,7 @@ matplotlib.use("Agg")  # noqa: E402  (no display; must precede pyplot)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from torchmocap.outputs.errors import ExportError  # noqa: E402
@@ -124,8 +125,6 @@ def _screen_aspect(span: np.ndarray) -> float:
 def _style_axes(ax, lo: np.ndarray, hi: np.ndarray, fontsize: float = 8) -> None:
     """Limits, equal aspect (one mm is as long on every axis: the box is shaped like the
     data), orthographic view, labelled axes in mm (left camera frame) and 3-4 ticks per axis."""
-    from matplotlib.ticker import MaxNLocator
-
     for set_lim, a, b in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), lo, hi):
         set_lim(a, b)
     ax.set_proj_type("ortho")
