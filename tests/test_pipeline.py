@@ -4,6 +4,7 @@ model has more key points than the ground truth (full25: 17, truth: 11)."""
 import csv
 
 import numpy as np
+import pytest
 
 from conftest import tiny_scene
 from torchmocap.config import TrackConfig, replace_path
@@ -30,7 +31,7 @@ def test_full25_run_with_truth_is_measured_on_the_truth_key_points(tmp_path_fact
     assert abs(summary["metrics"]["mpjpe_mm"] - np.nanmean(errors)) < 1e-2  # joints.csv keeps 0.001 mm
 
 
-def _noise_sequence(tmp_path_factory, tmp_path):
+def _noise_sequence(tmp_path_factory, tmp_path, keep_truth=False):
     """The tiny wave scene's folder (calibration, meta) with every frame replaced by noise."""
     import shutil
 
@@ -38,7 +39,8 @@ def _noise_sequence(tmp_path_factory, tmp_path):
 
     seq = tmp_path / "noise"
     shutil.copytree(tiny_scene(tmp_path_factory, "wave"), seq)
-    shutil.rmtree(seq / "truth")
+    if not keep_truth:
+        shutil.rmtree(seq / "truth")
     rng = np.random.default_rng(0)
     for png in sorted(seq.glob("*/0*.png")):
         cv2.imwrite(str(png), rng.integers(0, 256, cv2.imread(str(png)).shape, dtype=np.uint8))
@@ -74,3 +76,21 @@ def test_a_person_free_sequence_with_fixed_colours_says_nothing_was_tracked(tmp_
     assert main([str(seq), "--out", str(tmp_path / "out"), "--particles", "40", "--quiet",
                  "--config", str(tmp_path / "fixed.yaml")]) == 0
     assert "no frame was tracked (searching 30)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("mode", ["--serial", "--batched"])
+def test_evaluate_stops_alike_serial_and_batched_on_a_person_free_sequence(tmp_path_factory, tmp_path, mode, capsys):
+    """Both modes keep the run's files and manifest, and stop with the same one-line error."""
+    import json
+
+    from torchmocap.evaluate import main
+
+    seq = _noise_sequence(tmp_path_factory, tmp_path, keep_truth=True)
+    out = tmp_path / "eval"
+    assert main([str(seq), "--out", str(out), "--runs", "1", "--particles", "40", "--quiet", mode]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no shirt colour shows a person in any of the 30 frames")
+    run = next(out.glob("runs/*/run*"))
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["frames_done"] == 30 and summary["states"] == {"searching": 30} and "error" in summary
+    assert summary["inputs"]["calib.yaml"]["sha256"] and (run / "subject.yaml").is_file()

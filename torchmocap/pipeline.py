@@ -32,7 +32,7 @@ from torchmocap.tracking.evidence import ShirtNotFound, colours_tool_hint
 from torchmocap.tracking.memory import check_particles_fit
 from torchmocap.viz import OverlayWriter, draw_overlay
 
-__all__ = ["track_sequence", "report_summary", "software_versions"]
+__all__ = ["track_sequence", "report_summary", "software_versions", "utc_now"]
 
 
 def software_versions() -> dict:
@@ -98,7 +98,7 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
         save_config(cfg, out / "config.yaml")
         save_subject(tracker.model.subject, out / "subject.yaml")
         summary = {
-            "sequence": seq_name, "started_utc": _utc_now(), "ended_utc": None, "command": info.get("command"),
+            "sequence": seq_name, "started_utc": utc_now(), "ended_utc": None, "command": info.get("command"),
             "inputs": inputs_manifest(seq_dir, info.get("video", video), info.get("calib"), info.get("config_file")),
             "config_sha256": file_digest(out / "config.yaml")["sha256"],
             "frames_planned": n, "frames_done": 0, "finished": False, "interrupted": False,
@@ -149,17 +149,18 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                     if bar is not None:
                         bar.update(1)
             except KeyboardInterrupt:  # a second Ctrl-C, or no handler: the summary says so, then it goes on
-                summary.update(frames=done, frames_done=done, interrupted=True, ended_utc=_utc_now())
+                summary.update(frames=done, frames_done=done, interrupted=True, ended_utc=utc_now())
                 writer.write_summary(summary)
                 raise
             except Exception as exc:  # e.g. no shirt found, cameras swapped: the frames done stay, and say so
-                summary.update(frames=done, frames_done=done, ended_utc=_utc_now(), error=str(exc),
-                               colors=tracker.color_note)
+                summary.update(frames=done, frames_done=done, ended_utc=utc_now(), error=str(exc),
+                               colors=tracker.color_note, states=states)
                 writer.write_summary(summary)
                 raise
             if not summary["interrupted"] and not tracker.colors_ready and done > 0:
                 # the sequence ended before tracker.learn_colors_frames without a shirt colour
-                summary.update(frames=done, frames_done=done, ended_utc=_utc_now(), colors=tracker.color_note)
+                summary.update(frames=done, frames_done=done, ended_utc=utc_now(), colors=tracker.color_note,
+                               states=states)
                 exc = ShirtNotFound(f"no shirt colour shows a person in any of the {done} frames of {seq_name}; "
                                     f"{colours_tool_hint(seq_name)}")
                 summary["error"] = str(exc)
@@ -167,7 +168,7 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                 raise exc
             elapsed = time.perf_counter() - t_start
             summary.update({
-                "ended_utc": _utc_now(), "frames_done": done, "finished": not summary["interrupted"],
+                "ended_utc": utc_now(), "frames_done": done, "finished": not summary["interrupted"],
                 "frames": done, "fps": done / elapsed if elapsed > 0 else float("nan"),
                 "per_stage_ms": {k: float(np.median(v)) if v else float("nan") for k, v in stage_ms.items()},
                 "frames_without_confident_estimate": int(unconfident), "states": states,
@@ -201,7 +202,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
     return summary
 
 
-def _utc_now() -> str:
+def utc_now() -> str:
+    """The time now, UTC, ISO 8601 to the second (the manifest's ``started_utc``, ``ended_utc``)."""
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 

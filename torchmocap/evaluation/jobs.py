@@ -24,11 +24,14 @@ from typing import Callable, Sequence
 import numpy as np
 import yaml
 
+from torchmocap.body import save_subject
 from torchmocap.config import replace_path, save_config
 from torchmocap.outputs import RunWriter
-from torchmocap.pipeline import software_versions, track_sequence
+from torchmocap.outputs.manifest import file_digest, inputs_manifest
+from torchmocap.pipeline import software_versions, track_sequence, utc_now
 from torchmocap.sources import SequenceError, open_sequence
 from torchmocap.tracking import BatchTracker, Tracker, batch_key
+from torchmocap.tracking.evidence import ShirtNotFound, colours_tool_hint
 from torchmocap.tracking.memory import check_particles_fit
 
 __all__ = ["EvaluationInterrupted", "RunJob", "expand_sequences", "make_jobs", "run_serial", "run_batched"]
@@ -162,11 +165,19 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
         n = [s.num_frames if max_frames is None else min(max_frames, s.num_frames) for _, s, _ in batch]
         writers = []
         try:
-            for job, seq, tracker in batch:
+            summaries = []  # each run's manifest, as track_sequence writes it (written now and at the end)
+            for (job, seq, tracker), n_s in zip(batch, n):
                 job.out_dir.mkdir(parents=True, exist_ok=True)
                 save_config(tracker.config, job.out_dir / "config.yaml")
+                save_subject(tracker.model.subject, job.out_dir / "subject.yaml")
                 writers.append(RunWriter(job.out_dir, tracker.model.dof_names, tracker.model.keypoint_names))
+                summaries.append({"sequence": str(job.sequence), "started_utc": utc_now(), "ended_utc": None,
+                                  "command": None, "inputs": inputs_manifest(job.sequence),
+                                  "config_sha256": file_digest(job.out_dir / "config.yaml")["sha256"],
+                                  "frames_planned": n_s, "frames_done": 0, "finished": False, "interrupted": False})
+                writers[-1].write_summary(summaries[-1])
             stage_ms = {k: [] for k in ("imaging", "blobs", "filter", "estimate")}
+            states: list[dict[str, int]] = [{} for _ in batch]
             unconfident = [0] * len(batch)
             done = [0] * len(batch)
             interrupted = False
@@ -183,6 +194,7 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                         writers[s].write(r)
                         done[s] += 1
                         unconfident[s] += not r.confident
+                        states[s][r.state] = states[s].get(r.state, 0) + 1
                 if any(r is not None and r.state != "missing" for r in results):
                     for k, v in bt.timings_ms.items():
                         stage_ms[k].append(v)
@@ -192,27 +204,36 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 w.close()
         per_stage = {k: float(np.median(v)) if v else float("nan") for k, v in stage_ms.items()}
         throughput = sum(done) / elapsed if elapsed > 0 else float("nan")
+        no_shirt = []  # runs whose colour search never found a shirt (serial mode: ShirtNotFound)
         for s, (job, seq, tracker) in enumerate(batch):
-            summary = {
-                "sequence": str(job.sequence), "frames": done[s], "frames_planned": n[s], "frames_done": done[s],
+            summary = summaries[s]
+            summary.update({
+                "ended_utc": utc_now(), "frames": done[s], "frames_done": done[s], "states": states[s],
                 "finished": not interrupted, "interrupted": interrupted, "fps": throughput,
                 "per_stage_ms": per_stage, "per_stage_note": f"batch of {len(batch)}: per frame of the whole batch",
-                "tracking_fps": len(batch) * 1e3 / sum(per_stage.values()),
+                "tracking_fps": len(batch) * 1e3 / stage_sum if (stage_sum := sum(per_stage.values())) > 0
+                else float("nan"),
                 "frames_without_confident_estimate": int(unconfident[s]),
                 "reinitialisations": tracker.reinitialisations, "colors": getattr(tracker, "color_note", None),
                 "particles": cfg.filter.particles, "likelihood": cfg.cues.likelihood,
                 "device": str(tracker.device), "fk": cfg.body.fk, "batch_size": len(batch), "wall_s": elapsed,
                 "versions": software_versions(),
-            }
+            })
+            if not interrupted and done[s] and not tracker.colors_ready:
+                summary["error"] = (f"no shirt colour shows a person in any of the {done[s]} frames of "
+                                    f"{job.sequence}; {colours_tool_hint(str(job.sequence))}")
+                no_shirt.append(summary["error"])
             writers[s].write_summary(summary)
             out[job] = summary
         if not quiet:
             names = ", ".join(sorted({j.name for j, _, _ in batch}))
             log(f"[batch {b + 1}/{len(batches)}] {len(batch)} runs ({names}): {max(n)} frames, "
                 f"{throughput:.1f} sequence-frames/s")
-        if interrupted:
+        if interrupted or no_shirt:
             for seq in opened.values():
                 seq.close()
+            if no_shirt:  # as the serial run does: the outputs so far stay, the evaluation stops
+                raise ShirtNotFound(no_shirt[0])
             raise EvaluationInterrupted(len(out) - len(batch), len(jobs))
     for seq in opened.values():
         seq.close()
