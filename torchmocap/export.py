@@ -39,13 +39,13 @@ The work is done by ``torchmocap.outputs`` (reader, formats, smoothing) and
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from torchmocap.cli_common import USER_ERRORS, positive_float, positive_int, run_command
 from torchmocap.outputs import (UNIT_SCALE, ExportError, check_model, filled_dofs, load_run, read_truth_poses,
                                 write_bvh, write_c3d, write_json, write_trc, write_wide_csv)
+from torchmocap.outputs.reader import run_sequence
 from torchmocap.outputs.run_folder import guard_export_target
 
 __all__ = ["build_parser", "main", "DEFAULT_NAMES", "DEFAULT_UNITS"]
@@ -94,15 +94,6 @@ def _check_options(args) -> None:
         raise ExportError("--truth applies to --format plots only")
 
 
-def _sequence_of(run_folder) -> str | None:
-    """The sequence folder that ``OUT/summary.json`` names, if any."""
-    try:
-        sequence = json.loads((Path(run_folder) / "summary.json").read_text()).get("sequence")
-    except (OSError, ValueError, AttributeError):
-        return None
-    return sequence if isinstance(sequence, str) else None
-
-
 def _export(args) -> int:
     _check_options(args)
     if args.truth is not None:
@@ -115,7 +106,7 @@ def _export(args) -> int:
         run, report = smooth_run(raw, args.cutoff, args.order, args.fps)
         print(report.describe())
     target = Path(args.output) if args.output else Path(args.out) / DEFAULT_NAMES[args.format]
-    guard_export_target(target, args.out, [args.truth, _sequence_of(args.out)])
+    guard_export_target(target, args.out, [args.truth, run_sequence(args.out)])
     units = args.units or DEFAULT_UNITS.get(args.format, "mm")
     rate = args.fps or run.fps
     if args.format == "bvh":

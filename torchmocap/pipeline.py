@@ -11,7 +11,6 @@ from __future__ import annotations
 import platform
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -24,15 +23,14 @@ from torchmocap.body import save_subject
 from torchmocap.config import save_config
 from torchmocap.metrics import summarise
 from torchmocap.outputs import RunWriter
-from torchmocap.outputs.manifest import file_digest, inputs_manifest
+from torchmocap.outputs.manifest import inputs_manifest, run_manifest, utc_now
 from torchmocap.outputs.run_folder import prepare_output_folder
 from torchmocap.sources import SequenceError, open_sequence
 from torchmocap.tracking import Tracker
-from torchmocap.tracking.evidence import ShirtNotFound, colours_tool_hint
 from torchmocap.tracking.memory import check_particles_fit
 from torchmocap.viz import OverlayWriter, draw_overlay
 
-__all__ = ["track_sequence", "report_summary", "software_versions", "utc_now"]
+__all__ = ["track_sequence", "report_summary", "software_versions"]
 
 
 def software_versions() -> dict:
@@ -98,10 +96,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
         save_config(cfg, out / "config.yaml")
         save_subject(tracker.model.subject, out / "subject.yaml")
         summary = {
-            "sequence": seq_name, "started_utc": utc_now(), "ended_utc": None, "command": info.get("command"),
-            "inputs": inputs_manifest(seq_dir, info.get("video", video), info.get("calib"), info.get("config_file")),
-            "config_sha256": file_digest(out / "config.yaml")["sha256"],
-            "frames_planned": n, "frames_done": 0, "finished": False, "interrupted": False,
+            **run_manifest(seq_name, out, n, inputs_manifest(seq_dir, info.get("video", video), info.get("calib"),
+                                                            info.get("config_file")), info.get("command")),
             "particles": cfg.filter.particles, "likelihood": cfg.cues.likelihood,
             "device": str(tracker.device), "fk": cfg.body.fk, "versions": software_versions(),
         }
@@ -148,6 +144,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                                                           seq.rig, q, result.blobs, text, truth_k))
                     if bar is not None:
                         bar.update(1)
+                if not summary["interrupted"] and (failure := tracker.colour_search_failure(seq_name)) is not None:
+                    raise failure  # below: the frames done stay, summary.json says why
             except KeyboardInterrupt:  # a second Ctrl-C, or no handler: the summary says so, then it goes on
                 summary.update(frames=done, frames_done=done, interrupted=True, ended_utc=utc_now())
                 writer.write_summary(summary)
@@ -157,15 +155,6 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                                colors=tracker.color_note, states=states)
                 writer.write_summary(summary)
                 raise
-            if not summary["interrupted"] and not tracker.colors_ready and done > 0:
-                # the sequence ended before tracker.learn_colors_frames without a shirt colour
-                summary.update(frames=done, frames_done=done, ended_utc=utc_now(), colors=tracker.color_note,
-                               states=states)
-                exc = ShirtNotFound(f"no shirt colour shows a person in any of the {done} frames of {seq_name}; "
-                                    f"{colours_tool_hint(seq_name)}")
-                summary["error"] = str(exc)
-                writer.write_summary(summary)
-                raise exc
             elapsed = time.perf_counter() - t_start
             summary.update({
                 "ended_utc": utc_now(), "frames_done": done, "finished": not summary["interrupted"],
@@ -200,11 +189,6 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
             overlay_writer.close()
         seq.close()
     return summary
-
-
-def utc_now() -> str:
-    """The time now, UTC, ISO 8601 to the second (the manifest's ``started_utc``, ``ended_utc``)."""
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def report_summary(summary: dict, out: Path, log: Callable = print) -> None:

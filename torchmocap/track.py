@@ -9,7 +9,6 @@ overlay video to ``OUT`` (default ``./torchmocap-out/``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import torch
 
 from torchmocap.cli_common import StopSignals, add_config_options, positive_int, resolve_config, run_command
+from torchmocap.outputs.reader import run_sequence
 from torchmocap.outputs.run_folder import check_output_folder
 from torchmocap.config import ConfigError
 from torchmocap.pipeline import report_summary, track_sequence
@@ -78,11 +78,8 @@ def _is_demo(args) -> bool:
 def _holds_demo_run(out: Path) -> bool:
     """Whether ``out`` holds a run of the demo: its summary.json names a ``demo_scene`` folder
     that lies in ``out`` (the name as written, relative to wherever the demo ran)."""
-    try:
-        sequence = json.loads((out / "summary.json").read_text()).get("sequence")
-    except (OSError, ValueError, AttributeError):
-        return False
-    return isinstance(sequence, str) and Path(sequence).name == DEMO_SCENE_DIR and (out / DEMO_SCENE_DIR).is_dir()
+    sequence = run_sequence(out)
+    return sequence is not None and Path(sequence).name == DEMO_SCENE_DIR and (out / DEMO_SCENE_DIR).is_dir()
 
 
 def main(argv=None) -> int:

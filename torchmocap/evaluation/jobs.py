@@ -27,11 +27,10 @@ import yaml
 from torchmocap.body import save_subject
 from torchmocap.config import replace_path, save_config
 from torchmocap.outputs import RunWriter
-from torchmocap.outputs.manifest import file_digest, inputs_manifest
-from torchmocap.pipeline import software_versions, track_sequence, utc_now
+from torchmocap.outputs.manifest import inputs_manifest, run_manifest, utc_now
+from torchmocap.pipeline import software_versions, track_sequence
 from torchmocap.sources import SequenceError, open_sequence
 from torchmocap.tracking import BatchTracker, Tracker, batch_key
-from torchmocap.tracking.evidence import ShirtNotFound, colours_tool_hint
 from torchmocap.tracking.memory import check_particles_fit
 
 __all__ = ["EvaluationInterrupted", "RunJob", "expand_sequences", "make_jobs", "run_serial", "run_batched"]
@@ -171,10 +170,7 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 save_config(tracker.config, job.out_dir / "config.yaml")
                 save_subject(tracker.model.subject, job.out_dir / "subject.yaml")
                 writers.append(RunWriter(job.out_dir, tracker.model.dof_names, tracker.model.keypoint_names))
-                summaries.append({"sequence": str(job.sequence), "started_utc": utc_now(), "ended_utc": None,
-                                  "command": None, "inputs": inputs_manifest(job.sequence),
-                                  "config_sha256": file_digest(job.out_dir / "config.yaml")["sha256"],
-                                  "frames_planned": n_s, "frames_done": 0, "finished": False, "interrupted": False})
+                summaries.append(run_manifest(job.sequence, job.out_dir, n_s, inputs_manifest(job.sequence)))
                 writers[-1].write_summary(summaries[-1])
             stage_ms = {k: [] for k in ("imaging", "blobs", "filter", "estimate")}
             states: list[dict[str, int]] = [{} for _ in batch]
@@ -219,10 +215,9 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 "device": str(tracker.device), "fk": cfg.body.fk, "batch_size": len(batch), "wall_s": elapsed,
                 "versions": software_versions(),
             })
-            if not interrupted and done[s] and not tracker.colors_ready:
-                summary["error"] = (f"no shirt colour shows a person in any of the {done[s]} frames of "
-                                    f"{job.sequence}; {colours_tool_hint(str(job.sequence))}")
-                no_shirt.append(summary["error"])
+            if not interrupted and (failure := tracker.colour_search_failure(str(job.sequence))) is not None:
+                summary["error"] = str(failure)
+                no_shirt.append(failure)
             writers[s].write_summary(summary)
             out[job] = summary
         if not quiet:
@@ -233,7 +228,7 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
             for seq in opened.values():
                 seq.close()
             if no_shirt:  # as the serial run does: the outputs so far stay, the evaluation stops
-                raise ShirtNotFound(no_shirt[0])
+                raise no_shirt[0]
             raise EvaluationInterrupted(len(out) - len(batch), len(jobs))
     for seq in opened.values():
         seq.close()

@@ -11,9 +11,10 @@ a video by its size and a SHA-256 of its first and last MiB.
 from __future__ import annotations
 
 import hashlib
+from datetime import datetime, timezone
 from pathlib import Path
 
-__all__ = ["file_digest", "frames_fingerprint", "inputs_manifest"]
+__all__ = ["file_digest", "frames_fingerprint", "inputs_manifest", "run_manifest", "utc_now"]
 
 _CHUNK = 1 << 20
 
@@ -105,3 +106,17 @@ def inputs_manifest(sequence=None, video=None, calib=None, config_file=None) -> 
     elif video is not None and Path(video).is_file():
         out["frames"] = _video_fingerprint(Path(video))
     return out
+
+
+def utc_now() -> str:
+    """The time now, UTC, ISO 8601 to the second (the manifest's ``started_utc``, ``ended_utc``)."""
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def run_manifest(sequence: str, out_dir, frames_planned: int, inputs: dict, command=None) -> dict:
+    """The manifest that opens a run's ``summary.json`` (docs/formats.md §4.3): the sequence, the
+    start time, the command line (argv, or None), the inputs (:func:`inputs_manifest`), the hash
+    of ``OUT/config.yaml`` (written before), the frames planned, and nothing done or finished yet."""
+    return {"sequence": str(sequence), "started_utc": utc_now(), "ended_utc": None, "command": command,
+            "inputs": inputs, "config_sha256": file_digest(Path(out_dir) / "config.yaml")["sha256"],
+            "frames_planned": frames_planned, "frames_done": 0, "finished": False, "interrupted": False}

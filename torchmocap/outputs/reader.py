@@ -33,7 +33,7 @@ from torchmocap.schema import ConfigError
 from torchmocap.tracking.config import load_config
 
 __all__ = ["Run", "Poses", "load_run", "read_poses", "read_joints", "measured_subject", "subject_candidates",
-           "read_truth_poses"]
+           "read_truth_poses", "run_sequence"]
 
 
 @dataclass
@@ -240,15 +240,19 @@ def subject_candidates(folder, subject_path=None) -> list[tuple[Path, str]]:
     if subject_path is not None:
         candidates.append((Path(subject_path), "--subject"))
     candidates.append((folder / "subject.yaml", "the run's own"))
-    summary = folder / "summary.json"
-    if summary.is_file():
-        try:
-            seq = json.loads(summary.read_text()).get("sequence")
-        except (json.JSONDecodeError, AttributeError, OSError):
-            seq = None
-        if isinstance(seq, str) and seq:
-            candidates.append((Path(seq) / "subject.yaml", "the sequence's, named in summary.json"))
+    if seq := run_sequence(folder):
+        candidates.append((Path(seq) / "subject.yaml", "the sequence's, named in summary.json"))
     return candidates
+
+
+def run_sequence(folder) -> str | None:
+    """The sequence that a run folder's ``summary.json`` names (as written: relative to where the
+    run was made), or None without a readable one."""
+    try:
+        sequence = json.loads((Path(folder) / "summary.json").read_text()).get("sequence")
+    except (OSError, ValueError, AttributeError):  # no file, not JSON, not an object
+        return None
+    return sequence if isinstance(sequence, str) and sequence else None
 
 
 def load_run(folder, subject_path=None) -> Run:

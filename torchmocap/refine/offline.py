@@ -18,7 +18,6 @@ the run's previous estimate. Frames without an estimate stay without one (state 
 from __future__ import annotations
 
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -30,6 +29,7 @@ from torchmocap.body import save_subject
 from torchmocap.config import save_config
 from torchmocap.metrics import summarise
 from torchmocap.outputs import RunWriter
+from torchmocap.outputs.manifest import utc_now
 from torchmocap.outputs.reader import load_run
 from torchmocap.outputs.run_folder import OutputFolderError, prepare_output_folder
 from torchmocap.refine.cost import FrameCost, FrameEvidence, RefineSettings
@@ -106,7 +106,7 @@ def refine_run(run_dir, seq_path, out_dir, mode: str = "trajectory", settings: R
     """
     if mode not in MODES:
         raise ValueError(f"unknown refine mode '{mode}' (use one of {', '.join(MODES)})")
-    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    started = utc_now()
     run = load_run(run_dir)
     seq = open_sequence(seq_path)
     try:
@@ -145,7 +145,7 @@ def refine_run(run_dir, seq_path, out_dir, mode: str = "trajectory", settings: R
         F = max(1, len(q))
         summary = {
             "sequence": str(seq_path), "started_utc": started, "command": command,
-            "ended_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "ended_utc": utc_now(),
             "frames": len(q), "frames_planned": len(q), "frames_done": len(q), "finished": True, "interrupted": False,
             "states": states,
             "refine": {"mode": mode, "source_run": str(run_dir), "evidence_ms_per_frame": 1e3 * (t1 - t0) / F,

@@ -187,6 +187,14 @@ class Tracker:
         self.color_news = self.color_note
         return True
 
+    def colour_search_failure(self, sequence: str = "SEQ") -> ShirtNotFound | None:
+        """At the end of a sequence: the error of a colour search that looked at frames and never
+        found a shirt (the sequence ended before ``tracker.learn_colors_frames``), else None."""
+        if self.colors_ready or not self.colour_frames:
+            return None
+        return ShirtNotFound(f"no shirt colour shows a person in any of the {self.colour_frames} frames of "
+                             f"{sequence}; {colours_tool_hint(sequence)}")
+
     def person_in(self, maps: ImageMaps) -> tuple[str | None, ShirtAnchor | None]:
         """(why the maps ``[C, 1, H, W]`` show no person to start on or None, the shirt region
         as measured): the start-up's test (``evidence.person_problem``) with a blob search of its
