@@ -3,12 +3,20 @@
 
     python scripts/make_suite.py --out suite              # the packaged CMU clips (or $TORCHMOCAP_MOCAP_DIR)
     python scripts/make_suite.py --mocap-dir /path/to/mocap --out suite --levels clean,hard --seconds 6
+    python scripts/make_suite.py --split report --mocap-dir /path/to/mocap --out report --seconds 5
 
 Every ``*.bvh`` in --mocap-dir (default: ``torchmocap.synth.mocap_data.mocap_folder()``) plus
 every procedural motion, times every level in --levels, each with a fixed seed derived from its
 name (so the suite regenerates identically), each sequence folder with a contact sheet.
 SUITE/suite.yaml lists the sequences (name, motion, level, seed, frames). An existing complete
 sequence is kept unless --overwrite.
+
+``--split tuning|report`` writes one split of the development suite instead
+(``torchmocap.synth.splits``): its clips (``--motions K``: the first K; ``all``: the report split's
+reserve too) at the levels clean, cluttered, dense and hard, each sequence randomised from its own
+seed (initial facing, start in the clip, the clip's own root travel kept, randomised body, shirt
+and background), and each entry of suite.yaml tagged with what makes it hard
+(``torchmocap.evaluation.failure_modes.sequence_tags``). Tune on the tuning split; report the other.
 """
 from __future__ import annotations
 
@@ -22,7 +30,10 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from torchmocap.evaluation.failure_modes import sequence_tags  # noqa: E402
+from torchmocap.synth.bvh import load_bvh  # noqa: E402
 from torchmocap.synth.mocap_data import mocap_folder  # noqa: E402
+from torchmocap.synth.splits import SPLIT_LEVELS, SPLITS, plan_sequence, split_motions  # noqa: E402
 from torchmocap.synth.motion import list_procedural  # noqa: E402
 from torchmocap.synth.scene import SCENE_LEVELS, SceneConfig, load_scene_motion, make_scene  # noqa: E402
 
@@ -44,6 +55,22 @@ def suite_entries(mocap_dir: Path | None, levels, procedural=None):
     return out
 
 
+def split_entries(mocap_dir: Path, split: str, levels, motions: str, seconds: float):
+    """(name, motion spec, level, seed, scene settings, view) for the split's clips x levels."""
+    count = None if motions == "all" else int(motions)
+    out = []
+    for stem in split_motions(split, count, reserve=motions == "all"):
+        path = Path(mocap_dir) / f"{stem}.bvh"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: clip of the {split} split not found (give --mocap-dir)")
+        bvh = load_bvh(path)
+        clip_s = bvh.n_frames * bvh.frame_time_s
+        for level in levels:
+            plan = plan_sequence(split, stem, level, clip_s, seconds)
+            out.append((plan.name, str(path), level, plan.seed, plan.settings, plan.view))
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -56,7 +83,14 @@ def main(argv=None) -> int:
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--procedural", default=None, help="comma-separated procedural motions (default all)")
     p.add_argument("--overwrite", action="store_true", help="re-render sequences that exist")
+    p.add_argument("--split", choices=SPLITS, default=None,
+                   help="write this split of the development suite (levels default clean,cluttered,dense,hard)")
+    p.add_argument("--motions", default=None,
+                   help="--split: the first K clips of the split, or 'all' (default: all clips of the split "
+                        "without the report reserve)")
     args = p.parse_args(argv)
+    if args.split and args.levels == ",".join(SCENE_LEVELS):
+        args.levels = ",".join(SPLIT_LEVELS)
     levels = [s.strip() for s in args.levels.split(",") if s.strip()]
     bad = [lv for lv in levels if lv not in SCENE_LEVELS]
     if bad:
@@ -68,13 +102,20 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     procedural = None if args.procedural is None else [s.strip() for s in args.procedural.split(",") if s.strip()]
-    entries = suite_entries(args.mocap_dir, levels, procedural)
+    if args.split:
+        try:
+            entries = split_entries(args.mocap_dir, args.split, levels, args.motions or "999", args.seconds)
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        entries = [e + ({}, None) for e in suite_entries(args.mocap_dir, levels, procedural)]
     args.out.mkdir(parents=True, exist_ok=True)
     w, h = args.size
     index, failed = [], []
     t_all = time.perf_counter()
     motions = {}
-    for k, (name, spec, level, seed) in enumerate(entries):
+    for k, (name, spec, level, seed, settings, view) in enumerate(entries):
         seq = args.out / name
         done = (seq / "meta.yaml").is_file() and (seq / "contact_sheet.png").is_file()
         t0 = time.perf_counter()
@@ -82,11 +123,12 @@ def main(argv=None) -> int:
             status = "kept"
         else:
             try:
-                if spec not in motions:  # one retargeting per motion, shared by its levels
-                    cfg = SceneConfig(fps=args.fps, seconds=args.seconds)
-                    motions = {spec: load_scene_motion(spec, cfg)}
-                make_scene(spec, level, args.seconds, seed, seq, w, h, args.fps, motion=motions[spec],
-                           contact_sheet_frames=6)
+                key = (spec, tuple(sorted(settings.items())))
+                if key not in motions:  # one retargeting per motion placement, shared by its levels
+                    cfg = SceneConfig(fps=args.fps, seconds=args.seconds, **settings)
+                    motions = {key: load_scene_motion(spec, cfg)}
+                make_scene(spec, level, args.seconds, seed, seq, w, h, args.fps, motion=motions[key],
+                           contact_sheet_frames=6, **settings)
                 status = "written"
             except Exception as exc:  # keep going: report at the end
                 failed.append((name, f"{type(exc).__name__}: {exc}"))
@@ -98,9 +140,13 @@ def main(argv=None) -> int:
         print(f"[{k + 1}/{len(entries)}] {name}: {status}, {n} frames, {dt:.1f} s"
               + (f" ({dt / n * 1000:.0f} ms per stereo frame incl. motion)" if status == "written" else ""),
               flush=True)
-        index.append(dict(name=name, motion=spec, level=level, seed=seed, frames=n))
+        entry = dict(name=name, motion=spec, level=level, seed=seed, frames=n)
+        if args.split:
+            entry.update(split=args.split, view=view, settings=settings, tags=sequence_tags(seq))
+        index.append(entry)
     (args.out / "suite.yaml").write_text(yaml.safe_dump(dict(
-        size=f"{w}x{h}", fps=args.fps, seconds=args.seconds, levels=levels, sequences=index), sort_keys=False))
+        size=f"{w}x{h}", fps=args.fps, seconds=args.seconds, levels=levels, split=args.split,
+        sequences=index), sort_keys=False))
     print(f"{args.out}: {len(index)} sequences in {time.perf_counter() - t_all:.0f} s"
           + (f", {len(failed)} failed" if failed else ""))
     for name, why in failed:

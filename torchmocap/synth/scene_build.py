@@ -252,7 +252,8 @@ def load_scene_motion(spec, cfg: SceneConfig) -> Motion:
     ``.bvh`` path) at the scene's fps and length (and ``motion_seed`` for procedural motions)."""
     if str(spec).startswith("procedural:"):
         return load_motion(str(spec), fps=cfg.fps, seconds=cfg.seconds, seed=cfg.motion_seed)
-    return load_motion(str(spec), fps=cfg.fps, seconds=cfg.seconds)
+    return load_motion(str(spec), fps=cfg.fps, seconds=cfg.seconds, facing_rad=math.radians(cfg.facing_deg),
+                       travel=cfg.travel, start_s=cfg.start_s)
 
 
 def build_scene(cfg: SceneConfig, motion) -> Scene:

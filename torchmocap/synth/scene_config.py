@@ -41,6 +41,14 @@ class SceneConfig:
     seed: int = 0
     motion_seed: int | None = None
     """Variation of a procedural motion (None: the canonical motion)."""
+    facing_deg: float = 0.0
+    """BVH clips: the subject's initial facing, turned from facing the cameras about the vertical
+    (degrees; positive: to the subject's left; 90 a side view, 180 the back to the cameras)."""
+    travel: str = "auto"
+    """BVH clips: ``keep`` the clip's own root travel (walks towards, away, sideways), ``remove``
+    it (walks on the spot) or ``auto`` (remove when the pelvis travels over 2.5 m)."""
+    start_s: float = 0.0
+    """BVH clips: where in the clip the scene starts (s)."""
     # subject appearance (sRGB 0..255)
     shirt_rgb: tuple[int, int, int] = (30, 70, 200)
     skin_rgb: tuple[int, int, int] = (224, 172, 138)
