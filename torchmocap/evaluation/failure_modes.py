@@ -37,7 +37,8 @@ OUT_OF_FRAME_FRACTION = 0.1
 """A sequence is ``out of frame`` when over this fraction of its frames have a key point
 outside the left image."""
 _DARK_VALUE = 0.35
-"""A shirt whose brightest sRGB channel is below this (0..1) counts as a ``dark shirt``."""
+"""A shirt whose brightest sRGB channel is below this (0..1), or of the ``navy`` family, counts
+as a ``dark shirt``."""
 
 
 def shoulder_yaw_deg(left_shoulder_mm: np.ndarray, right_shoulder_mm: np.ndarray) -> np.ndarray:
@@ -51,7 +52,8 @@ def shoulder_yaw_deg(left_shoulder_mm: np.ndarray, right_shoulder_mm: np.ndarray
 def sequence_tags(folder) -> dict:
     """Measures of one synthetic sequence folder (with ``truth/joints.csv``).
 
-    Returns a dict: ``level``, ``shirt_rgb``, ``travel_mm`` (the pelvis' largest 3D distance from
+    Returns a dict: ``level``, ``shirt_rgb`` and ``shirt_family`` (the drawn shirt of a randomised
+    person, else the scene's; family "" when not drawn), ``travel_mm`` (the pelvis' largest 3D distance from
     its first position), ``depth_range_mm`` (pelvis depth, max - min), ``side_fraction`` and
     ``back_fraction`` (frames whose shoulder yaw exceeds SIDE_YAW_DEG / BACK_YAW_DEG), ``turn_deg``
     (range of the unwrapped yaw), ``out_of_frame_fraction`` and ``modes`` (:func:`failure_modes`).
@@ -75,9 +77,11 @@ def sequence_tags(folder) -> dict:
     uv, z = uv.numpy(), z.numpy()
     inside = (z > 0) & (uv[..., 0] >= 0) & (uv[..., 0] <= width - 1) & (uv[..., 1] >= 0) & (uv[..., 1] <= height - 1)
     scene = meta.get("scene", {}) or {}
+    body = meta.get("body", {}) or {}  # a randomised person (SceneConfig.randomise_body): the drawn shirt
     tags = {
         "level": str(meta.get("level", scene.get("level", "?"))),
-        "shirt_rgb": [int(c) for c in scene.get("shirt_rgb", (30, 70, 200))],
+        "shirt_rgb": [int(c) for c in body.get("shirt_rgb", scene.get("shirt_rgb", (30, 70, 200)))],
+        "shirt_family": str(body.get("shirt_family", "")),
         "travel_mm": round(travel, 1),
         "depth_range_mm": round(float(np.nanmax(pelvis[:, 2]) - np.nanmin(pelvis[:, 2])), 1),
         "side_fraction": round(float(np.mean((np.abs(yaw[ok]) > SIDE_YAW_DEG) & (np.abs(yaw[ok]) <= BACK_YAW_DEG))), 3),
@@ -100,7 +104,7 @@ def failure_modes(tags: dict) -> list[str]:
         out.append("out of frame")
     if tags["level"] == "dense":
         out.append("dense clutter")
-    if max(tags["shirt_rgb"]) / 255.0 < _DARK_VALUE:
+    if tags.get("shirt_family") == "navy" or max(tags["shirt_rgb"]) / 255.0 < _DARK_VALUE:
         out.append("dark shirt")
     return out
 

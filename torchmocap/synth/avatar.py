@@ -15,18 +15,19 @@ import numpy as np
 from torchmocap.synth.keypoints import ALL_KEYPOINTS
 from torchmocap.synth.raycast import Ellipsoid, RoundCone, normalize
 
-__all__ = ["PART_NAMES", "PART", "SKIN_PARTS", "SHIRT_PARTS", "BodyShape", "Appearance", "body_primitives"]
+__all__ = ["PART_NAMES", "PART", "SKIN_PARTS", "SHIRT_PARTS", "BodyShape", "Appearance", "Clothing", "body_primitives"]
 
 _KP = {n: i for i, n in enumerate(ALL_KEYPOINTS)}
 
 PART_NAMES = ("torso", "left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm",
               "face", "hair", "neck", "left_hand", "right_hand", "trousers", "shoes",
-              "skin_distractor", "shirt_distractor", "other_distractor")
-"""What a pixel shows; ``RenderResult.part`` holds indices into this tuple (-1: wall or floor)."""
+              "skin_distractor", "shirt_distractor", "other_distractor", "left_bare_arm", "right_bare_arm")
+"""What a pixel shows; ``RenderResult.part`` holds indices into this tuple (-1: wall or floor).
+``*_bare_arm``: the skin-coloured arm below a short sleeve (:class:`Clothing`)."""
 PART = {n: i for i, n in enumerate(PART_NAMES)}
 SHIRT_PARTS = tuple(PART[n] for n in ("torso", "left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm"))
 """Part indices of the shirt-coloured body parts."""
-SKIN_PARTS = tuple(PART[n] for n in ("face", "neck", "left_hand", "right_hand"))
+SKIN_PARTS = tuple(PART[n] for n in ("face", "neck", "left_hand", "right_hand", "left_bare_arm", "right_bare_arm"))
 """Part indices of the skin-coloured body parts."""
 
 
@@ -108,6 +109,28 @@ class Appearance:
     lips_rgb: tuple[int, int, int] = (176, 96, 90)
 
 
+@dataclass(frozen=True)
+class Clothing:
+    """How the shirt is cut. The defaults are the long-sleeved, tight shirt of every level
+    (the same primitives as without a :class:`Clothing`)."""
+
+    hem_drop: float = 0.06
+    """The shirt's hem below the pelvis key point, in torso lengths (pelvis to neck)."""
+    skirt_half_width: float = 0.0
+    """A loose shirt hanging straight from the waist to the hem: its half width (mm; the depth
+    follows ``BodyShape.torso_depth_ratio``); 0: none (a tight shirt)."""
+    sleeves: str = "long"
+    """``long`` (shirt-coloured down to the wrist) or ``short`` (skin-coloured forearms)."""
+    sleeve_cover: float = 1.0
+    """Short sleeves: the part of the shoulder-elbow segment the sleeve covers (0..1)."""
+    sleeve_flare: float = 1.08
+    """Short sleeves: the sleeve's radius at its open end over the upper arm's radius there."""
+    bare_arm_ratio: float = 0.9
+    """Short sleeves: the bare upper arm's radius over the sleeve's (``BodyShape``'s upper arm)."""
+    belly_mm: float = 0.0
+    """Forward bulge of the belly beyond the torso's elliptic front (mm; 0: none)."""
+
+
 def _frame_from(up: np.ndarray, left_hint: np.ndarray, fwd_hint: np.ndarray | None = None) -> np.ndarray:
     """Right-handed body axes ``[3,3]`` (columns forward, left, up) from an up and a left hint."""
     u = normalize(up)
@@ -145,7 +168,7 @@ def _head_shader(app: Appearance, hairline=(0.06, 0.42, 0.6)):
 
 
 def body_primitives(keypoints_mm, shape: BodyShape | None = None, appearance: Appearance | None = None,
-                    head_axes=None, world_down=(0.0, 1.0, 0.0)) -> list:
+                    head_axes=None, world_down=(0.0, 1.0, 0.0), clothing: Clothing | None = None) -> list:
     """The renderer's body for one frame.
 
     Args:
@@ -157,11 +180,13 @@ def body_primitives(keypoints_mm, shape: BodyShape | None = None, appearance: Ap
         head_axes: ``[3, 3]`` head orientation (columns forward, left, up in the world); when
             None it follows the torso, with up along neck -> head.
         world_down: unit "down" of the room in the world frame (for legs without key points).
+        clothing: the shirt's cut (default :class:`Clothing`: long sleeves, tight).
     Returns:
         list of :class:`RoundCone` / :class:`Ellipsoid`.
     """
     s = shape or BodyShape()
     app = appearance or Appearance()
+    cl = clothing or Clothing()
     k = np.asarray(keypoints_mm, dtype=np.float64)
     P, N, Hc = k[_KP["pelvis"]], k[_KP["neck"]], k[_KP["head"]]
     LS, RS = k[_KP["left_shoulder"]], k[_KP["right_shoulder"]]
@@ -173,19 +198,29 @@ def body_primitives(keypoints_mm, shape: BodyShape | None = None, appearance: Ap
     # elliptic warp: world offset -> (left, forward * ratio^-1, up) coordinates (torso frame)
     warp = np.diag([1.0, 1.0 / s.torso_depth_ratio, 1.0]) @ np.stack((lft, f, u))
     prims: list = []
-    hem = (u, float(u @ P) - 0.06 * L)
+    hem = (u, float(u @ P) - cl.hem_drop * L)
     prims.append(RoundCone(P + 0.10 * L * u, N - 0.21 * L * u, s.waist_half_width, s.chest_half_width,
                            PART["torso"], shirt, warp=warp, clip=hem))
+    if cl.skirt_half_width > 0:  # a loose shirt hangs straight down to its hem
+        prims.append(RoundCone(P + 0.12 * L * u, P - cl.hem_drop * L * u, cl.skirt_half_width,
+                               1.02 * cl.skirt_half_width, PART["torso"], shirt, warp=warp, clip=hem))
+    if cl.belly_mm > 0:
+        depth = s.torso_depth_ratio * s.waist_half_width
+        prims.append(Ellipsoid(P + 0.32 * L * u + (0.1 * depth + cl.belly_mm) * f, np.stack((f, lft, u), 1),
+                               np.array([0.9 * depth, 0.92 * s.waist_half_width, 0.3 * L]), PART["torso"], shirt))
     for side in ("left", "right"):
         S = k[_KP[f"{side}_shoulder"]]
         E, Wr, Hd = k[_KP[f"{side}_elbow"]], k[_KP[f"{side}_wrist"]], k[_KP[f"{side}_hand"]]
         # shoulder girdle: from the shoulder toward the sternum, a little lower and flattened
         prims.append(RoundCone(S - 0.03 * L * u, N + 0.0 * L * u - 0.02 * L * f, s.shoulder_radius, 0.78 * s.shoulder_radius,
                                PART["torso"], shirt, warp=np.diag([1.0, 1.0 / 0.85, 1.0]) @ np.stack((lft, f, u))))
-        prims.append(RoundCone(S, E, s.upper_arm_radius_top, s.upper_arm_radius_bottom,
-                               PART[f"{side}_upper_arm"], shirt))
-        prims.append(RoundCone(E, Wr, s.forearm_radius_top, s.forearm_radius_bottom,
-                               PART[f"{side}_forearm"], shirt))
+        if cl.sleeves == "short":
+            prims += _short_sleeve(S, E, Wr, s, cl, side, shirt, skin)
+        else:
+            prims.append(RoundCone(S, E, s.upper_arm_radius_top, s.upper_arm_radius_bottom,
+                                   PART[f"{side}_upper_arm"], shirt))
+            prims.append(RoundCone(E, Wr, s.forearm_radius_top, s.forearm_radius_bottom,
+                                   PART[f"{side}_forearm"], shirt))
         ax = Hd - Wr
         if np.linalg.norm(ax) < 1e-6:
             ax = Wr - E
@@ -241,3 +276,17 @@ def body_primitives(keypoints_mm, shape: BodyShape | None = None, appearance: Ap
                                np.stack((fwd_floor, side_ax, -down), 1), np.array([120.0, 48.0, 40.0]),
                                PART["shoes"], shoes))
     return prims
+
+
+def _short_sleeve(S, E, Wr, s: BodyShape, cl: Clothing, side: str, shirt, skin) -> list:
+    """A short sleeve over a bare upper arm, and a bare forearm: shoulder ``S``, elbow ``E``,
+    wrist ``Wr`` ``[3]`` (mm)."""
+    ax = normalize(E - S)
+    end = S + cl.sleeve_cover * (E - S)
+    r_end = s.upper_arm_radius_top + cl.sleeve_cover * (s.upper_arm_radius_bottom - s.upper_arm_radius_top)
+    bare = cl.bare_arm_ratio
+    return [RoundCone(S, end, s.upper_arm_radius_top, cl.sleeve_flare * r_end, PART[f"{side}_upper_arm"], shirt,
+                      clip=(-ax, -float(ax @ end))),
+            RoundCone(S, E, bare * s.upper_arm_radius_top, bare * s.upper_arm_radius_bottom,
+                      PART[f"{side}_bare_arm"], skin),
+            RoundCone(E, Wr, bare * s.forearm_radius_top, bare * s.forearm_radius_bottom, PART[f"{side}_bare_arm"], skin)]

@@ -88,7 +88,7 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
 
     Args:
         motion_spec: ``"procedural:NAME"`` or a ``.bvh`` path (see ``synth.motion.load_motion``).
-        level: ``clean``, ``cluttered`` or ``hard``.
+        level: ``clean``, ``cluttered``, ``hard`` or ``dense``.
         seconds, seed, width, height, fps: scene settings (``SceneConfig`` fields).
         out_dir: the sequence folder (created; existing frame files are replaced).
         motion: a preloaded Motion for ``motion_spec`` (skips loading; must match fps).
@@ -120,7 +120,7 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
         for old in (out / sub).glob("*.png"):
             old.unlink()
     save_calib(scene.rig, out / "calib.yaml")
-    save_subject(motion.subject, out / "subject.yaml")
+    save_subject(motion.subject if scene.body is None else scene.body.subject_given, out / "subject.yaml")
     n = scene.num_frames
     sheet_idx = set()
     if contact_sheet_frames > 0:
@@ -187,6 +187,8 @@ def make_scene(motion_spec, level: str = "clean", seconds: float = 10.0, seed: i
                    joint_names=names, dof_names=list(motion.dof_names)),
         body_shape={k: (list(v) if isinstance(v, tuple) else round(float(v), 4)) for k, v in asdict(scene.shape).items()},
     )
+    if scene.body is not None:  # the drawn person: true and given measurements, their errors
+        meta["body"] = scene.body.describe()
     (out / "meta.yaml").write_text(yaml.safe_dump(_plain(meta), sort_keys=False))
     if sheet:
         contact_sheet(sheet, out / "contact_sheet.png",

@@ -25,12 +25,13 @@ from torchmocap.body import BodyModel
 from torchmocap.body.skeleton import R_CAMERA_BODY
 from torchmocap.geometry.rotations import axis_angle_to_matrix, euler_from_matrix
 from torchmocap.synth.avatar import PART, Appearance, BodyShape, body_primitives
+from torchmocap.synth.body_variation import draw_body, vary_motion
 from torchmocap.synth.keypoints import LEG_KEYPOINTS
 from torchmocap.synth.motion import Motion, load_motion
 from torchmocap.synth.raycast import Ellipsoid, RoundCone, rig_cameras
 from torchmocap.synth.render import Backdrop, Lighting, StereoRenderer
 from torchmocap.synth.scene_config import SceneConfig, make_rig
-from torchmocap.synth.textures import floor_texture, wall_texture
+from torchmocap.synth.backgrounds import backdrop_textures, shade_distractor_colours
 
 __all__ = ["Scene", "build_scene", "load_scene_motion"]
 
@@ -93,6 +94,7 @@ class Scene:
         self.appearance = appearance
         self.distractors = distractors
         self.layout = layout
+        self.body = None  # the drawn person (body_variation.BodyDraw) when cfg.randomise_body
         self._seed_seq = rng_seed_seq
         self.keypoints = motion.keypoints_mm.detach().cpu().double().numpy()  # [T, 11, 3] world
         self.head_axes = motion.head_axes.detach().cpu().double().numpy()  # [T, 3, 3]
@@ -158,7 +160,8 @@ class Scene:
         if self.legs is not None:
             kp = np.concatenate((kp, self._interp(self.legs, ft)), 0)
         ha = _orthonormalize(self._interp(self.head_axes, ft))
-        prims = body_primitives(kp, self.shape, self.appearance, head_axes=ha)
+        prims = body_primitives(kp, self.shape, self.appearance, head_axes=ha,
+                                clothing=None if self.body is None else self.body.clothing)
         t = ft / self.cfg.fps
         prims += [d.primitive(t) for d in self.distractors]
         return prims
@@ -260,6 +263,10 @@ def build_scene(cfg: SceneConfig, motion) -> Scene:
     """Lay out the room for ``motion`` (a :class:`torchmocap.synth.motion.Motion`): back wall,
     floor, their textures and the 3D distractors, and build the renderer; all randomness from
     ``cfg.seed``."""
+    mapped = motion.target_names is not None and all(n in motion.target_names for n in LEG_KEYPOINTS)
+    body = draw_body(cfg, motion.subject, mapped) if cfg.randomise_body else None
+    if body is not None:  # the drawn person's colours and light; the motion follows its lengths
+        cfg, motion = body.scene_config(cfg), vary_motion(motion, body)
     rig = make_rig(cfg)
     cams, _ = rig_cameras(rig)
     kp = motion.keypoints_mm.detach().cpu().double().numpy()
@@ -268,7 +275,7 @@ def build_scene(cfg: SceneConfig, motion) -> Scene:
         names = list(motion.target_names)
         if all(n in names for n in LEG_KEYPOINTS):
             legs = np.asarray(motion.target_keypoints_mm, dtype=np.float64)[:, [names.index(n) for n in LEG_KEYPOINTS]]
-    shape = BodyShape.from_subject(motion.subject)
+    shape = BodyShape.from_subject(motion.subject) if body is None else body.shape
     f = float(cams[0].K[0, 0])
     zmax = float(np.nanmax(kp[..., 2]))
     wall_z = max(zmax + cfg.wall_gap_mm, cfg.subject_distance_mm + cfg.wall_min_beyond_subject_mm)
@@ -287,10 +294,10 @@ def build_scene(cfg: SceneConfig, motion) -> Scene:
     wall_mmpt = wall_z / f * cfg.texel_size_px
     floor_mmpt = cfg.subject_distance_mm / f * cfg.texel_size_px
     floor_extent = (2 * half_w, wall_z + 100.0)
+    bg_layout = {}
     if cfg.clutter:
-        wall_tex = wall_texture(rng, wall_extent, wall_mmpt, cfg.shirt_rgb, cfg.skin_rgb, True,
-                                cfg.wall_distractor_patches)
-        floor_tex = floor_texture(rng, floor_extent, floor_mmpt, True)
+        wall_tex, floor_tex, bg_layout = backdrop_textures(cfg, rng, kp, wall_z, wall_extent, (-half_w, top), wall_mmpt,
+                                                           floor_extent, floor_mmpt)
     else:  # plain light grey
         wall_tex = floor_tex = None
     backdrop = Backdrop(wall_z_mm=wall_z, wall_texture=wall_tex, wall_origin_mm=(-half_w, top),
@@ -329,8 +336,11 @@ def build_scene(cfg: SceneConfig, motion) -> Scene:
         period_s = float(rng.uniform(*cfg.distractor_period_range_s))
         phase = float(rng.uniform(0, 2 * np.pi))
         distractors.append(_Distractor(kind, part, rgb, np.array([x, y, z]), radii, amp, period_s, phase))
-    layout = dict(wall_z_mm=round(wall_z, 3), floor_y_mm=round(floor_y, 3) if cfg.floor else None,
+    shade_distractor_colours(cfg, distractors)
+    layout = dict(**bg_layout, wall_z_mm=round(wall_z, 3), floor_y_mm=round(floor_y, 3) if cfg.floor else None,
                   wall_extent_mm=[round(v, 3) for v in wall_extent], wall_mm_per_texel=round(wall_mmpt, 4),
                   floor_mm_per_texel=round(floor_mmpt, 4),
                   legs="mocap key points" if legs is not None else "hanging straight down")
-    return Scene(cfg, motion, rig, renderer, shape, appearance, distractors, legs, layout, _SeedSeq(cfg.seed))
+    scene = Scene(cfg, motion, rig, renderer, shape, appearance, distractors, legs, layout, _SeedSeq(cfg.seed))
+    scene.body = body
+    return scene

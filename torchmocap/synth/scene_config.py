@@ -12,6 +12,20 @@ Levels:
 * ``hard``: clutter plus skin-coloured and shirt-coloured distractors (wall patches and 3D
   objects, some moving), lighting drift, stronger noise, per-camera colour gains, motion blur,
   JPEG artefacts and a slowly moving camera rig.
+* ``dense``: the whole back wall and the floor covered with dense procedural clutter
+  (``background="dense"``: saturated rectangles and lines of all hues, shirt-hue blues and skin
+  beiges among them; :mod:`torchmocap.synth.dense_clutter`), shirt- and skin-coloured patches on
+  the wall right beside and behind the torso, three skin- and three shirt-coloured 3D
+  distractors close beside the person in shades around those hues (two of them moving), and
+  sensor noise between cluttered's and hard's. It carries none of hard's other sensor and rig
+  effects (lighting drift, colour gains, motion blur, JPEG, rig motion), so that a table per
+  failure mode measures dense clutter apart from them; combine them with overrides, e.g.
+  ``SceneConfig.for_level("dense", motion_blur_samples=3, jpeg_quality=80)``.
+
+Backgrounds (``background``, any level with ``clutter``): ``room`` (the procedural room above,
+the default), ``dense``, ``photo`` (a real photograph from scikit-image's shipped images repeated
+over the wall, a tinted texture photograph over the floor) or ``mixed`` (dense clutter with
+framed photographs among it); :mod:`torchmocap.synth.backgrounds`.
 """
 from __future__ import annotations
 
@@ -24,7 +38,7 @@ from torchmocap.geometry.rotations import axis_angle_to_matrix
 
 __all__ = ["SCENE_LEVELS", "SceneConfig", "make_rig"]
 
-SCENE_LEVELS = ("clean", "cluttered", "hard")
+SCENE_LEVELS = ("clean", "cluttered", "hard", "dense")
 
 
 @dataclass(frozen=True)
@@ -32,7 +46,7 @@ class SceneConfig:
     """Every setting of a synthetic scene (all written to ``meta.yaml``)."""
 
     level: str = "clean"
-    """``clean``, ``cluttered`` or ``hard``: the preset the other fields came from."""
+    """``clean``, ``cluttered``, ``hard`` or ``dense``: the preset the other fields came from."""
     width: int = 320
     height: int = 240
     fps: float = 30.0
@@ -54,6 +68,29 @@ class SceneConfig:
     skin_rgb: tuple[int, int, int] = (224, 172, 138)
     hair_rgb: tuple[int, int, int] = (58, 40, 27)
     trousers_rgb: tuple[int, int, int] = (46, 46, 54)
+    # the person drawn from the seed (torchmocap.synth.body_variation; off: the fixed body above)
+    randomise_body: bool = False
+    """Draw the person from ``seed``: stature and segment ratios, cross-sections, shirt fit and
+    sleeves, shirt, skin, hair and trouser colours and the light (they replace the colour and
+    light fields), and ``subject.yaml`` given with measurement errors; all in ``meta.yaml``'s
+    ``body``."""
+    shirt_family: str = "any"
+    """With ``randomise_body``: ``blue``, ``red``, ``green``, ``navy`` (dark, strong shading,
+    shirt intensities about 0.05-0.42) or ``any`` (drawn); a shade of it is drawn."""
+    shirt_fit: str = "any"
+    """With ``randomise_body``: ``tight``, ``loose`` (wider torso and sleeves, hanging below the
+    waist) or ``any`` (drawn, even odds)."""
+    sleeves: str = "any"
+    """With ``randomise_body``: ``long``, ``short`` (skin-coloured forearms) or ``any`` (60 % long)."""
+    stature_range_mm: tuple[float, float] = (1500.0, 1950.0)
+    """With ``randomise_body``: the drawn stature's range (uniform; the whole motion is scaled)."""
+    limb_ratio_spread: float = 0.06
+    """With ``randomise_body``: largest relative change of each segment length (shoulder width,
+    torso, neck, upper arm, forearm, hand; hanging legs' thigh and shin)."""
+    measurement_error_length: float = 0.04
+    """With ``randomise_body``: largest relative error of the lengths in ``subject.yaml`` (uniform)."""
+    measurement_error_width: float = 0.10
+    """With ``randomise_body``: largest relative error of the widths and radii in ``subject.yaml``."""
     # rig (the paper's: 110 mm, ~44 deg horizontal view)
     baseline_mm: float = 110.0
     focal_px_at_320: float = 390.0
@@ -99,6 +136,21 @@ class SceneConfig:
     """Period (s) of the 3D distractors' sinusoidal motion, drawn uniformly."""
     wall_distractor_patches: int = 0
     """Extra skin- and shirt-coloured patches on the wall (hard)."""
+    background: str = "room"
+    """What covers the wall and floor when ``clutter`` is on: ``room``, ``dense``, ``photo`` or
+    ``mixed`` (module docstring; :mod:`torchmocap.synth.backgrounds`), drawn from ``seed``."""
+    wall_photo: str = ""
+    """The wall photograph of a ``photo`` background (a name in
+    ``torchmocap.synth.photo_textures.WALL_PHOTOS``; empty: drawn from ``seed``)."""
+    photo_tile_mm: tuple[float, float] = (1200.0, 2400.0)
+    """Range of the printed width (mm on the wall) of one repeat of the wall photograph."""
+    near_subject_patches: int = 0
+    """Shirt-hue and skin-coloured patches (alternately) on the wall (with ``clutter``) right
+    beside and partly behind the torso, as the left camera sees it at the first frame and at the
+    median position."""
+    distractor_hue_jitter_deg: float = 0.0
+    """Hue spread (deg) of the 3D distractors' colours around the shirt's and the skin's hue,
+    with shade changes (0: as before, the colours with each channel scaled by 0.92..1.05)."""
     # light
     light_direction: tuple[float, float, float] = (-0.35, -0.55, -0.75)
     ambient: float = 0.45
@@ -137,6 +189,9 @@ class SceneConfig:
             "hard": dict(clutter=True, skin_distractors=2, shirt_distractors=1, wall_distractor_patches=3,
                          lighting_drift=0.18, noise_sigma=4.0, gain_mismatch=0.03, motion_blur_samples=3,
                          jpeg_quality=80, rig_motion_mm=35.0, rig_motion_deg=1.8),
+            "dense": dict(clutter=True, background="dense", near_subject_patches=8, skin_distractors=3,
+                          shirt_distractors=3, distractor_clearance_mm=120.0, distractor_hue_jitter_deg=12.0,
+                          noise_sigma=3.0),
         }
         if level not in presets:
             raise ValueError(f"unknown scene level {level!r} (known: {', '.join(SCENE_LEVELS)})")

@@ -9,8 +9,11 @@ and level.
 Each sequence is randomised from its seed (:func:`plan_sequence`): the subject's initial facing
 (front, side or back views; the clip's own turns come on top), where in the clip it starts, and
 the clip's own root travel kept (walking towards and away, sideways, out of the frame in part).
-The body, shirt and background randomisation of the scene levels (:mod:`.scene_config`) is
-switched on for every sequence.
+Every sequence also has a randomised person (``SceneConfig.randomise_body``: stature,
+proportions, cross-sections, loose or tight shirt, sleeves, skin, light, and a ``subject.yaml``
+with realistic measurement errors) in a shirt of a family drawn with equal odds (blue, red,
+green, dark navy), and the cluttered and hard sequences a background drawn from
+:data:`BACKGROUNDS`.
 
 >>> plan = plan_sequence("report", "cmu_003_01", "dense")
 >>> plan.name, plan.level
@@ -24,7 +27,8 @@ import zlib
 
 import numpy as np
 
-__all__ = ["SPLITS", "TUNING_MOTIONS", "REPORT_MOTIONS", "REPORT_RESERVE", "SPLIT_LEVELS", "VIEW_ODDS",
+__all__ = ["SPLITS", "TUNING_MOTIONS", "REPORT_MOTIONS", "REPORT_RESERVE", "SPLIT_LEVELS", "SHIRT_FAMILIES", "BACKGROUNDS",
+           "VIEW_ODDS",
            "SequencePlan", "plan_sequence", "split_motions"]
 
 TUNING_MOTIONS = (
@@ -51,6 +55,13 @@ REPORT_RESERVE = (
 
 SPLITS = ("tuning", "report")
 SPLIT_LEVELS = ("clean", "cluttered", "dense", "hard")
+
+SHIRT_FAMILIES = ("blue", "red", "green", "navy")
+"""Shirt colour families, drawn with equal odds (the shade within a family by the scene's seed)."""
+
+BACKGROUNDS = ("room", "photo", "mixed")
+"""Backgrounds of the cluttered and hard sequences (``SceneConfig.background``), equal odds:
+procedural room clutter, real photographs, dense clutter with framed photographs."""
 
 VIEW_ODDS = (("front", 0.6, (-30.0, 30.0)), ("side", 0.25, (60.0, 110.0)), ("back", 0.15, (150.0, 210.0)))
 """(view, probability, facing range in degrees): the initial facing of a sequence; a side view
@@ -99,5 +110,9 @@ def plan_sequence(split: str, motion: str, level: str, clip_seconds: float | Non
         facing = -facing
     slack = 0.0 if clip_seconds is None else max(0.0, clip_seconds - seconds - 0.1)
     start = 0.1 + float(rng.uniform(0.0, slack)) if slack > 0 else 0.0
-    settings = dict(facing_deg=round(facing, 2), start_s=round(start, 3), travel="keep")
+    shirt = SHIRT_FAMILIES[int(rng.integers(len(SHIRT_FAMILIES)))]
+    settings = dict(facing_deg=round(facing, 2), start_s=round(start, 3), travel="keep", randomise_body=True,
+                    shirt_family=shirt)
+    if level in ("cluttered", "hard"):  # dense has its own background
+        settings["background"] = BACKGROUNDS[int(rng.integers(len(BACKGROUNDS)))]
     return SequencePlan(f"{motion}_{level}", motion, level, seed, view, settings)
