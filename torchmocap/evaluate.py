@@ -15,6 +15,8 @@ OUT/runs/<sequence>/run<r>/   the tracker's outputs of each run (poses.csv, join
                     summary.json, config.yaml; docs/formats.md §4)
 ```
 
+``--ray [ADDRESS]`` runs every run (a sequence with one seed) as a Ray task, on this machine or a
+cluster, with the results of ``--serial`` at the same ``--threads`` (torchmocap.evaluation.cluster).
 ``--batched`` runs several sequences and seeds as one batched particle filter (``BatchTracker``,
 state ``[S, N, D]``), as many at a time as share subject, calibration and fps (at most
 ``--max-batch``); ``--serial`` runs them one by one through ``pipeline.track_sequence``. The
@@ -38,6 +40,7 @@ import torch
 
 from torchmocap.cli_common import (USER_ERRORS, StopSignals, add_config_options, positive_int, resolve_config,
                                    run_command)
+from torchmocap.evaluation.cluster import ClusterError
 from torchmocap.evaluation.jobs import EvaluationInterrupted
 from torchmocap.evaluation.report import format_tables
 from torchmocap.evaluation.suite import evaluate
@@ -63,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="several sequences and seeds in one batched filter (default on CUDA)")
     mode.add_argument("--serial", dest="batched", action="store_false",
                       help="one run at a time with track_sequence (default on the CPU)")
+    mode.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                      help="every run a Ray task (pip install -e \".[cluster]\"): no ADDRESS starts Ray on this "
+                      "machine; auto, HOST:6379 or ray://HOST:10001 use a running cluster (docs/formats.md §6.4); "
+                      "each task has --threads threads (default 1)")
     ap.add_argument("--max-batch", type=positive_int, default=8, help="most runs per batch (memory: S x N particles)")
     ap.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     ap.add_argument("--no-plots", action="store_true")
@@ -74,18 +81,19 @@ def main(argv=None) -> int:
     """The command; exit status 0 done, 2 a usage or input error, 130 / 143 stopped by Ctrl-C /
     SIGTERM (after the current frame of the current run), 1 a bug."""
     args = build_parser().parse_args(argv)
-    # ExportError: a run folder that cannot be read back
-    return run_command(lambda: _run(args), user_errors=(*USER_ERRORS, ExportError))
+    # ExportError: a run folder that cannot be read back; ClusterError: no Ray, or no cluster
+    return run_command(lambda: _run(args), user_errors=(*USER_ERRORS, ExportError, ClusterError))
 
 
 def _run(args) -> int:
-    if args.threads:
+    if args.threads and args.ray is None:  # with --ray: each task's threads
         torch.set_num_threads(args.threads)
     cfg = resolve_config(args)
     with StopSignals() as stop:
         try:
             results = evaluate(args.inputs, args.out, cfg, args.runs, args.batched, args.max_frames, args.max_batch,
-                               plots=not args.no_plots, quiet=args.quiet, overwrite=args.overwrite, stop=stop)
+                               plots=not args.no_plots, quiet=args.quiet, overwrite=args.overwrite, stop=stop,
+                               ray=args.ray, ray_threads=args.threads or 1)
         except EvaluationInterrupted as exc:
             print(f"{exc}; the runs' outputs in {args.out}/runs/ (no results)", file=sys.stderr)
             return stop.exit_code or 130
