@@ -79,18 +79,29 @@ def test_a_person_free_sequence_with_fixed_colours_says_nothing_was_tracked(tmp_
 
 
 @pytest.mark.parametrize("mode", ["--serial", "--batched"])
-def test_evaluate_stops_alike_serial_and_batched_on_a_person_free_sequence(tmp_path_factory, tmp_path, mode, capsys):
-    """Both modes keep the run's files and manifest, and stop with the same one-line error."""
+def test_evaluate_records_a_person_free_sequence_and_goes_on(tmp_path_factory, tmp_path, mode, capsys):
+    """Both modes keep the run's files and manifest, record the run as failed (no estimate on
+    any of its frames) with the one-line reason, and evaluate the other sequences."""
     import json
+    import shutil
 
     from torchmocap.evaluate import main
 
     seq = _noise_sequence(tmp_path_factory, tmp_path, keep_truth=True)
+    good = tmp_path / "wave"
+    shutil.copytree(tiny_scene(tmp_path_factory, "wave"), good)
     out = tmp_path / "eval"
-    assert main([str(seq), "--out", str(out), "--runs", "1", "--particles", "40", "--quiet", mode]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: no shirt colour shows a person in any of the 30 frames")
-    run = next(out.glob("runs/*/run*"))
+    assert main([str(seq), str(good), "--out", str(out), "--runs", "1", "--particles", "40", "--quiet", mode]) == 0
+    printed = capsys.readouterr()
+    failed = [line for line in (printed.out + printed.err).splitlines() if "failed" in line]
+    assert len(failed) == 1 and "no shirt colour shows a person in any of the 30 frames" in failed[0], failed
+    run = out / "runs" / seq.name / "run0"
     summary = json.loads((run / "summary.json").read_text())
     assert summary["frames_done"] == 30 and summary["states"] == {"searching": 30} and "error" in summary
     assert summary["inputs"]["calib.yaml"]["sha256"] and (run / "subject.yaml").is_file()
+    results = json.loads((out / "results.json").read_text())
+    records = {r["sequence"]: r for r in results["runs"]}
+    bad, ok = records[seq.name], records["wave"]
+    assert bad["error"].startswith("no shirt colour shows a person") and bad["metrics"]["frames_with_estimate"] == 0
+    assert bad["frames"] == 30 and bad["metrics"]["mpjpe_mm"] is None  # NaN in the JSON: no estimate at all
+    assert ok["error"] is None and ok["metrics"]["frames_with_estimate"] > 0

@@ -140,9 +140,9 @@ def test_ctrl_c_keeps_completed_runs(suite, ray_local, tmp_path):
         assert len((p.parent / "joints.csv").read_text().splitlines()) == 1 + FRAMES * 11
 
 
-def test_a_task_error_stops_as_serial_does(suite, ray_local, tmp_path, capsys):
-    """A sequence without a person (one noise image in every frame): the run's files are written and the evaluation
-    stops with the one error line of the serial run (no shirt colour found)."""
+def test_a_sequence_without_a_person_is_recorded_as_serial_does(suite, ray_local, tmp_path, capsys):
+    """A sequence without a person (one noise image in every frame): the run's files are written, the run is
+    recorded as failed with the serial run's reason, and the other sequences are evaluated."""
     import cv2
     import numpy as np
 
@@ -153,17 +153,21 @@ def test_a_task_error_stops_as_serial_does(suite, ray_local, tmp_path, capsys):
     noise = cv2.imencode(".png", np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8))[1].tobytes()
     for png in frames:
         png.write_bytes(noise)
-    errors, folders = {}, {}
+    results, folders = {}, {}
     for mode in ("--serial", "--ray"):
         out = tmp_path / mode.strip("-")
-        argv = [a if a != str(suite[0]) else str(seq) for a in _argv(suite, out, mode)]
-        assert main(argv) == 2
-        errors[mode] = capsys.readouterr().err.strip().splitlines()
+        argv = [str(seq), *_argv(suite, out, mode)]
+        assert main(argv) == 0
+        capsys.readouterr()
+        results[mode] = json.loads((out / "results.json").read_text())
         folders[mode] = out / "runs" / "noise" / "run0"
-    assert len(errors["--ray"]) == 1 and errors["--ray"] == errors["--serial"], errors
-    assert errors["--ray"][0].startswith("error: no shirt colour shows a person")
+    failed = {mode: [r for r in res["runs"] if r["error"]] for mode, res in results.items()}
+    assert [r["sequence"] for r in failed["--ray"]] == ["noise"] == [r["sequence"] for r in failed["--serial"]]
+    assert failed["--ray"][0]["error"] == failed["--serial"][0]["error"]
+    assert failed["--ray"][0]["error"].startswith("no shirt colour shows a person")
+    assert failed["--ray"][0]["metrics"]["frames_with_estimate"] == 0
     summary = json.loads((folders["--ray"] / "summary.json").read_text())
-    assert summary["frames_done"] == FRAMES and "error" in summary and not (tmp_path / "ray" / "results.json").exists()
+    assert summary["frames_done"] == FRAMES and "error" in summary
     assert (folders["--ray"] / "joints.csv").read_bytes() == (folders["--serial"] / "joints.csv").read_bytes()
 
 

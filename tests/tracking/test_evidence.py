@@ -234,3 +234,28 @@ def test_batch_rows_without_a_person_rest(wave):
         torch.testing.assert_close(person.q, alone.q, rtol=0, atol=1e-4)
         assert empty.state == "searching" and not empty.has_estimate
     assert batch.trackers[1].state.q is None
+
+
+def test_only_a_region_at_a_person_distance_behind_the_cameras_says_swapped():
+    """Swapped images put the shirt behind the cameras at the person's distance; a region far
+    behind them (a disparity of a few pixels: two different regions of the shirt's colour
+    matched across the images, as in dense clutter) is no evidence of a swap."""
+    import torch
+
+    from torchmocap.blobs import ShirtAnchor
+    from torchmocap.tracking.config import TrackerConfig
+    from torchmocap.tracking.evidence import looks_swapped
+
+    t = TrackerConfig()
+    near, far = t.person_depth_range_mm
+    f_px, baseline_mm = 390.0, 110.0
+
+    def anchor(disparity_px):
+        depth = f_px * baseline_mm / disparity_px
+        return ShirtAnchor(torch.zeros(3), torch.zeros(3), depth, disparity_px=disparity_px)
+
+    assert looks_swapped(anchor(-17.0), t)  # 2.5 m behind: the images of a person 2.5 m away, swapped
+    assert not looks_swapped(anchor(17.0), t)  # in front: no swap
+    assert not looks_swapped(anchor(-2.7), t)  # 15.9 m behind: beyond any person distance
+    assert -f_px * baseline_mm / -2.7 > far and near < f_px * baseline_mm / 17.0 < far
+    assert not looks_swapped(None, t)

@@ -32,7 +32,7 @@ from typing import Callable, Sequence
 
 from tqdm import tqdm
 
-from torchmocap.evaluation.jobs import EvaluationInterrupted, RunJob, _job_config
+from torchmocap.evaluation.jobs import RUN_FAILURES, EvaluationInterrupted, RunJob, _job_config, failed_summary
 from torchmocap.outputs.run_folder import prepare_output_folder
 from torchmocap.pipeline import track_sequence
 from torchmocap.sources import SequenceError
@@ -210,9 +210,12 @@ def run_ray(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, address:
                     with tqdm.external_write_mode(file=sys.stderr):  # the bar cleared, then redrawn
                         for line in result["log"]:
                             log(line)
-                    if result["error"] is not None:
+                    if isinstance(result["error"], RUN_FAILURES):  # recorded, as the serial run does
+                        summary = failed_summary(job, result["error"], max_frames, log)
+                    elif result["error"] is not None:
                         raise result["error"]
-                    summary = result["summary"]
+                    else:
+                        summary = result["summary"]
                     summary["batch_size"] = 1
                     out[job] = summary
                     bar.set_postfix_str(f"{job.name} run {job.run}: {summary['fps']:.1f} fps", refresh=False)

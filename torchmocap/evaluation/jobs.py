@@ -6,6 +6,10 @@ Both runners write every job's run folder (``poses.csv``, ``joints.csv``, ``summ
 
 * :func:`run_serial` tracks one job at a time with :func:`torchmocap.pipeline.track_sequence`;
   a run's result depends only on its own seed.
+
+A run the tracker refuses (:data:`RUN_FAILURES`: no shirt colour found in the sequence, left and
+right swapped) does not stop the evaluation: its files so far stay, its summary says why
+(``error``), and it counts as a run without an estimate on any frame (:func:`failed_summary`).
 * :func:`run_batched` tracks up to ``max_batch`` jobs at once (``BatchTracker``, state
   ``[S, N, D]``), as many as share subject, calibration and fps; a batched run's particles also
   depend on which runs share its batch (one generator per batch). On the 2-core CPU machine
@@ -16,6 +20,7 @@ Both runners write every job's run folder (``poses.csv``, ``joints.csv``, ``summ
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -31,9 +36,15 @@ from torchmocap.outputs.manifest import inputs_manifest, run_manifest, utc_now
 from torchmocap.pipeline import software_versions, track_sequence
 from torchmocap.sources import SequenceError, open_sequence
 from torchmocap.tracking import BatchTracker, Tracker, batch_key
+from torchmocap.tracking.evidence import CamerasSwapped, ShirtNotFound
 from torchmocap.tracking.memory import check_particles_fit
 
-__all__ = ["EvaluationInterrupted", "RunJob", "expand_sequences", "make_jobs", "run_serial", "run_batched"]
+__all__ = ["EvaluationInterrupted", "RUN_FAILURES", "RunJob", "expand_sequences", "failed_summary", "make_jobs",
+           "run_serial", "run_batched"]
+
+RUN_FAILURES = (ShirtNotFound, CamerasSwapped)
+"""What the tracker raises for a sequence it cannot track (the inputs' fault, not the code's):
+an evaluation records such a run as failed and goes on."""
 
 
 class EvaluationInterrupted(Exception):
@@ -118,6 +129,20 @@ def _job_config(cfg, job: RunJob):
     return replace_path(cfg, "tracker.seed", job.seed)
 
 
+def failed_summary(job: "RunJob", error: Exception, max_frames: int | None = None, log: Callable = print) -> dict:
+    """The summary of a run that stopped with ``error`` (one of :data:`RUN_FAILURES`): the one
+    its run folder holds, with ``error``, ``failed`` and ``frames`` = the whole sequence's (up to
+    ``max_frames``), so that it is measured as a run without an estimate on every frame it did
+    not write; ``fps`` NaN. Logs one line."""
+    path = job.out_dir / "summary.json"
+    summary = json.loads(path.read_text()) if path.is_file() else {}
+    with open_sequence(job.sequence) as seq:
+        frames = seq.num_frames if max_frames is None else min(max_frames, seq.num_frames)
+    summary.update(frames=frames, fps=float("nan"), error=str(error), failed=True, batch_size=1)
+    log(f"{job.name} run {job.run} failed (counted as no estimate on any frame): {error}")
+    return summary
+
+
 def run_serial(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, quiet: bool = True,
                log: Callable = print, stop: Callable[[], bool] | None = None) -> dict[RunJob, dict]:
     """Track each job one by one with ``pipeline.track_sequence``; ``{job: summary}`` (plus
@@ -126,8 +151,12 @@ def run_serial(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, quiet
     out = {}
     for k, job in enumerate(jobs):
         t0 = time.perf_counter()
-        summary = track_sequence(job.sequence, job.out_dir, _job_config(cfg, job), max_frames=max_frames, quiet=True,
-                                 stop=stop)
+        try:
+            summary = track_sequence(job.sequence, job.out_dir, _job_config(cfg, job), max_frames=max_frames,
+                                     quiet=True, stop=stop)
+        except RUN_FAILURES as exc:
+            out[job] = failed_summary(job, exc, max_frames, log)
+            continue
         if summary["interrupted"]:
             raise EvaluationInterrupted(k, len(jobs))
         summary["wall_s"] = time.perf_counter() - t0
@@ -200,7 +229,6 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 w.close()
         per_stage = {k: float(np.median(v)) if v else float("nan") for k, v in stage_ms.items()}
         throughput = sum(done) / elapsed if elapsed > 0 else float("nan")
-        no_shirt = []  # runs whose colour search never found a shirt (serial mode: ShirtNotFound)
         for s, (job, seq, tracker) in enumerate(batch):
             summary = summaries[s]
             summary.update({
@@ -215,20 +243,18 @@ def run_batched(jobs: Sequence[RunJob], cfg, max_frames: int | None = None, max_
                 "device": str(tracker.device), "fk": cfg.body.fk, "batch_size": len(batch), "wall_s": elapsed,
                 "versions": software_versions(),
             })
-            if not interrupted and (failure := tracker.colour_search_failure(str(job.sequence))) is not None:
+            failure = None if interrupted else tracker.colour_search_failure(str(job.sequence))
+            if failure is not None:
                 summary["error"] = str(failure)
-                no_shirt.append(failure)
             writers[s].write_summary(summary)
-            out[job] = summary
+            out[job] = summary if failure is None else failed_summary(job, failure, max_frames, log)
         if not quiet:
             names = ", ".join(sorted({j.name for j, _, _ in batch}))
             log(f"[batch {b + 1}/{len(batches)}] {len(batch)} runs ({names}): {max(n)} frames, "
                 f"{throughput:.1f} sequence-frames/s")
-        if interrupted or no_shirt:
+        if interrupted:
             for seq in opened.values():
                 seq.close()
-            if no_shirt:  # as the serial run does: the outputs so far stay, the evaluation stops
-                raise no_shirt[0]
             raise EvaluationInterrupted(len(out) - len(batch), len(jobs))
     for seq in opened.values():
         seq.close()

@@ -59,6 +59,7 @@ def measure_run(job, summary: dict) -> dict:
         "metrics": m, "frame_error_mm": json_safe([round(float(v), 2) for v in per_frame_error_mm(est, truth)]),
         "per_stage_ms": summary.get("per_stage_ms"), "batch_size": summary.get("batch_size", 1),
         "reinitialisations": summary.get("reinitialisations"), "out_dir": str(job.out_dir),
+        "error": summary.get("error") if summary.get("failed") else None,
     }
 
 
@@ -211,7 +212,9 @@ def plot_results(results: dict, out: Path) -> list[Path]:
         ax.text(0.995, 150, " lost > 150 mm", va="bottom", ha="right", fontsize=7, color="tab:red",
                 transform=ax.get_yaxis_transform())
         ax.set(xlabel="frame", ylabel="MPJPE (mm)", title=f"{name}: error over time (dotted: initialised)")
-        ax.set_ylim(0, max(200.0, min(600.0, np.nanmax([np.nanmax(_frame_errors(r)) for r in rs]) * 1.05)))
+        finite = np.concatenate([_frame_errors(r) for r in rs])
+        finite = finite[np.isfinite(finite)]  # a failed run has no error on any frame
+        ax.set_ylim(0, max(200.0, min(600.0, float(finite.max()) * 1.05 if finite.size else 0.0)))
         ax.legend(fontsize=7, loc="upper right", bbox_to_anchor=(1.0, 0.9))
         ax.grid(alpha=0.3)
         fig.tight_layout()

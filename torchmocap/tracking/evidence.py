@@ -17,7 +17,7 @@ from torchmocap.sources import SequenceError
 from torchmocap.tracking.config import TrackerConfig
 
 __all__ = ["CamerasSwapped", "ShirtNotFound", "colours_tool_hint", "person_problem", "shirt_problem",
-           "swapped_message"]
+           "swapped_message", "looks_swapped"]
 
 
 class ShirtNotFound(SequenceError):
@@ -40,6 +40,17 @@ def swapped_message(anchor: ShirtAnchor) -> str:
     return (f"left and right seem swapped: the shirt region lies {-anchor.disparity_px:.0f} px further left in the "
             f"left image than in the right one (negative disparity; it triangulates {-anchor.depth_mm:.0f} mm "
             f"behind the cameras); swap the left/ and right/ images (or videos), or check R and T in calib.yaml")
+
+
+def looks_swapped(anchor: ShirtAnchor | None, t: TrackerConfig) -> bool:
+    """Whether a shirt region is evidence of swapped cameras: it triangulates behind them, at a
+    distance a person could stand at (``t.person_depth_range_mm``) were the images swapped. A
+    region that lies farther (far behind: a disparity of a few pixels) is two different regions
+    matched across the images (clutter of the shirt's colour), not a swap."""
+    if anchor is None or anchor.depth_mm >= 0:
+        return False
+    near, far = t.person_depth_range_mm
+    return near <= -anchor.depth_mm <= far
 
 
 def shirt_problem(anchor: ShirtAnchor | None, subject: SubjectMeasurements, t: TrackerConfig) -> str | None:

@@ -44,7 +44,8 @@ from torchmocap.tracking.blob_search import BlobSearch
 from torchmocap.tracking.colours import learn_image_line
 from torchmocap.tracking.compute import resolve_device
 from torchmocap.tracking.config import TrackConfig
-from torchmocap.tracking.evidence import CamerasSwapped, ShirtNotFound, colours_tool_hint, person_problem, swapped_message
+from torchmocap.tracking.evidence import (CamerasSwapped, ShirtNotFound, colours_tool_hint, looks_swapped,
+                                          person_problem, swapped_message)
 from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
 from torchmocap.tracking.initialiser import Initialiser
 from torchmocap.tracking.likelihood import LikelihoodFactory
@@ -208,6 +209,8 @@ class Tracker:
         """The colour note once, on the frame the colours were learned (for the console)."""
         note, self.color_news = self.color_news, None
         return note
+        if anchor is not None and anchor.depth_mm <= 0 and not looks_swapped(anchor, self.config.tracker):
+            anchor = None  # two regions matched across the images, not swapped cameras
 
     def image_maps(self, images: np.ndarray) -> ImageMaps:
         """``images [B, H, W, 3]`` uint8 RGB -> maps ``[B, 1, H, W]`` each, on the image line's
@@ -224,7 +227,7 @@ class Tracker:
         need_shirt = st.starting and (t.init_anchor == "shirt" or cfg.blob_search.local_search or t.init_needs_person)
         shirt = measure_shirt(maps.shirt, self.rig) if need_shirt else None
         if shirt is not None and shirt.depth_mm <= 0:
-            if not self.started:  # before the first start: left and right swapped?
+            if not self.started and looks_swapped(shirt, t):  # before the first start: left and right swapped?
                 self.swap_run += 1
                 if self.swap_run >= t.swap_check_frames:
                     raise CamerasSwapped(swapped_message(shirt))
