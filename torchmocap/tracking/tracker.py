@@ -202,6 +202,8 @@ class Tracker:
         own (the track's learns the skin-coloured background frame by frame)."""
         anchor = measure_shirt(maps.shirt, self.rig)
         shirt = anchor if anchor is not None and anchor.depth_mm > 0 else None
+        if anchor is not None and anchor.depth_mm <= 0 and not looks_swapped(anchor, self.config.tracker):
+            anchor = None  # two regions matched across the images, not swapped cameras
         blobs = BlobSearch(self.config, self.model, self.rig).find(maps, shirt, None, None, False)
         return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor
 
@@ -209,8 +211,6 @@ class Tracker:
         """The colour note once, on the frame the colours were learned (for the console)."""
         note, self.color_news = self.color_news, None
         return note
-        if anchor is not None and anchor.depth_mm <= 0 and not looks_swapped(anchor, self.config.tracker):
-            anchor = None  # two regions matched across the images, not swapped cameras
 
     def image_maps(self, images: np.ndarray) -> ImageMaps:
         """``images [B, H, W, 3]`` uint8 RGB -> maps ``[B, 1, H, W]`` each, on the image line's
