@@ -63,6 +63,9 @@ cues:
   edge_threshold: 0.5
   sample_mode: bilinear
   per_camera: true
+  torso_depth: false
+  sigma_torso_px: 0.3
+  torso_band_mm: 250.0
 filter:
   particles: 1000
   amplification: 1.0
@@ -100,6 +103,8 @@ tracker:
   shoulder_pair_sigma_rad: 0.15
   hand_proposal_fraction: 0.0
   hand_proposal_reach_margin_mm: 150.0
+  root_proposal_fraction: 0.0
+  root_proposal_lateral_sigma_mm: 20.0
   upright_sigma_rad: 0.0
   learn_colors: false
   partitioned: false

@@ -8,7 +8,8 @@
 #   triangulated from their row ends (blobs.row_edge_disparity), border blobs dropped
 #   (blobs.drop_border_blobs);
 # - filter: 40% of the particles per arm moved onto the hand blobs by IK
-#   (tracker.hand_proposal_fraction), an upright prior on the torso (tracker.upright_sigma_rad),
+#   (tracker.hand_proposal_fraction), 10% of the roots moved onto the shirt region's
+#   triangulated torso band, so the cloud follows a walk (tracker.root_proposal_fraction), an upright prior on the torso (tracker.upright_sigma_rad),
 #   a first guess from the shirt region (tracker.init_anchor) and an annealed start-up search
 #   (tracker.init_frames), loss detection and re-initialisation (tracker.lost_confidence), the
 #   above-mean estimate (filter.estimate).
@@ -67,6 +68,9 @@ cues:
   edge_threshold: 0.5
   sample_mode: bilinear
   per_camera: true
+  torso_depth: false
+  sigma_torso_px: 0.3
+  torso_band_mm: 250.0
 filter:
   particles: 1000
   amplification: 1.0
@@ -103,6 +107,8 @@ tracker:
   shoulder_pair_sigma_rad: 0.15
   hand_proposal_fraction: 0.4
   hand_proposal_reach_margin_mm: 150.0
+  root_proposal_fraction: 0.1
+  root_proposal_lateral_sigma_mm: 20.0
   upright_sigma_rad: 0.2
   learn_colors: true
   partitioned: false

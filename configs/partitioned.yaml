@@ -53,6 +53,9 @@ cues:
   edge_threshold: 0.5
   sample_mode: bilinear
   per_camera: true
+  torso_depth: false
+  sigma_torso_px: 0.3
+  torso_band_mm: 250.0
 filter:
   particles: 1000
   amplification: 1.0
@@ -89,6 +92,8 @@ tracker:
   shoulder_pair_sigma_rad: 0.15
   hand_proposal_fraction: 0.4
   hand_proposal_reach_margin_mm: 150.0
+  root_proposal_fraction: 0.1
+  root_proposal_lateral_sigma_mm: 20.0
   upright_sigma_rad: 0.2
   learn_colors: true
   partitioned: true

@@ -19,6 +19,7 @@ def test_default_preset_equals_defaults():
         ("filter", "estimate"): "weighted_mean", ("tracker", "init_frames"): 0, ("tracker", "init_anchor"): "view",
         ("tracker", "init_needs_person"): False,
         ("tracker", "lost_confidence"): 0.0, ("tracker", "hand_proposal_fraction"): 0.0,
+        ("tracker", "root_proposal_fraction"): 0.0,
         ("tracker", "upright_sigma_rad"): 0.0, ("tracker", "learn_colors"): False,
         ("blob_search", "local_search"): False, ("blob_search", "skin_background"): False,
         ("blob_search", "attached_to_shirt"): False}),

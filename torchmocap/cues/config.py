@@ -143,9 +143,29 @@ class CueConfig:
     count M of valid points) and multiplied (implicit stereo, Section 2.3). False: one mean
     over the points of both cameras."""
 
+    torso_depth: bool = False
+    """Add the torso depth cue (``cues.torso_depth``): the depth of the model torso's axis at
+    the middle of the shirt region's lower band against the band's depth triangulated from
+    the left and right ends of its rows in the two shirt masks (dozens of rows, both ends each;
+    independent of the body's cross-section). Frames without a shirt region have no term."""
+
+    sigma_torso_px: float = 0.3
+    """sigma of the torso depth cue, in pixels of disparity (turned into mm at the measured
+    depth: z^2 / (f B), ~150 mm per pixel at 2.5 m with the paper's rig, so 0.3 px ~ 45 mm).
+    The band's mean is sub-pixel, but every row's ends are whole pixels of a binary mask and a
+    straight, upright contour rounds the same way in every row, so it is not tighter than ~0.1-0.3 px."""
+
+    torso_band_mm: float = 250.0
+    """Height of the shirt region's band measured by the torso depth cue, from the region's
+    bottom row (the hem) up (mm, turned into rows at the region's coarse depth): the waist and
+    lower torso, below the shoulders and the raised arms."""
+
     def __post_init__(self) -> None:
         parse_likelihood(self.likelihood)
-        for key in ("sigma_g", "sigma_r", "sigma_d_mm", "sigma_search_px", "mu_px"):
+        if not isinstance(self.torso_depth, bool):
+            raise ValueError(f"cues.torso_depth must be true or false, got {self.torso_depth!r}")
+        for key in ("sigma_g", "sigma_r", "sigma_d_mm", "sigma_search_px", "mu_px", "sigma_torso_px",
+                    "torso_band_mm"):
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"cues.{key} must be a positive number, got {value!r}")

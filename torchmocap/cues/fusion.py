@@ -15,6 +15,7 @@ from torchmocap.cues.config import CueConfig, parse_likelihood
 from torchmocap.cues.distance import log_p_distance_missing
 from torchmocap.cues.edge import log_p_edge_sad, log_p_edge_search, log_p_edge_ssd, sample_grid, sample_map
 from torchmocap.cues.region import log_p_region
+from torchmocap.cues.torso_depth import log_p_torso_depth
 
 __all__ = [
     "CueInputs",
@@ -115,6 +116,13 @@ class CueInputs:
     """``[N, C, P, 2]`` the edge points already in ``grid_sample`` coordinates
     (``pixels_to_grid``, e.g. with the normalisation folded into K); when given, Eq. 2 and 6
     read the map with it instead of ``edge_uv`` (saves one pass over the points)."""
+    torso_depth_mm: torch.Tensor | None = None
+    """``[N]`` the model torso point's depth per particle (mm; the torso depth cue, when
+    ``CueConfig.torso_depth``)."""
+    torso_measured_mm: torch.Tensor | float | None = None
+    """The shirt band's measured depth (mm; a float, or ``[N]`` per particle); None: no term."""
+    torso_sigma_mm: torch.Tensor | float | None = None
+    """The torso depth cue's sigma at the measured depth (mm; as ``torso_measured_mm``)."""
 
 
 def _need(inputs: CueInputs, term: str, *names: str) -> list[torch.Tensor]:
@@ -173,6 +181,9 @@ def evaluate_log_likelihood(
         f, c, present = _need(inputs, "eq9", "model_points_mm", "blob_positions_mm", "blob_present")
         # Eq. 9
         parts.append(log_p_distance_missing(f, c, present, cfg.sigma_d_mm, cfg.blob_depth_weight))
+    if cfg.torso_depth and inputs.torso_measured_mm is not None and parts:
+        z, sigma = _need(inputs, "torso_depth", "torso_depth_mm", "torso_sigma_mm")
+        parts.append(log_p_torso_depth(z, inputs.torso_measured_mm, sigma))
     if not parts:
         raise ValueError(f"no known likelihood term in {sorted(terms)}")
     # Eq. 4 / Eq. 10: the product of the cues is the sum of their log-likelihoods

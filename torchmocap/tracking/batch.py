@@ -103,6 +103,9 @@ class BatchTracker:
         if lead.likelihood.partitions is not None:
             raise ConfigError("BatchTracker does not batch partitioned sampling (tracker.partitioned); "
                               "evaluate such configurations serially")
+        if lead.config.cues.torso_depth:
+            raise ConfigError("BatchTracker does not batch the torso depth cue (cues.torso_depth); "
+                              "evaluate such configurations serially")
         self.lead = lead
         self.S = len(self.trackers)
         self.N = lead.N
@@ -145,9 +148,11 @@ class BatchTracker:
             return ImageMaps(*split)
         return ImageMaps(*(torch.stack([p[k] for p in parts]) for k in range(3)))
 
-    def _filter_rows(self, rows: list[int], searching: bool, maps: ImageMaps, blobs: list[BlobObservation]) -> StepResult:
-        """One batched filter step of ``rows`` (all in the same phase); maps ``[G, C, 1, H, W]``
-        and blobs in the order of ``rows``."""
+    def _filter_rows(self, rows: list[int], searching: bool, maps: ImageMaps, blobs: list[BlobObservation],
+                     torsos: list | None = None) -> StepResult:
+        """One batched filter step of ``rows`` (all in the same phase); maps ``[G, C, 1, H, W]``,
+        blobs and the measured torso bands (``Tracker.measure_torso``, None each when unused) in
+        the order of ``rows``."""
         lead, N, D = self.lead, self.N, self.D
         G = len(rows)
         whole = G == self.S
@@ -190,6 +195,8 @@ class BatchTracker:
         if lead.hand_proposal is not None:  # each row's arms toward its own hand blobs
             rows_blobs = BlobObservation(pos, present, torch.zeros(0), torch.zeros(0))
             propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
+        if lead.root_proposal is not None and torsos is not None and any(t is not None for t in torsos):
+            propose = self._root_then(propose, torsos)
         amp = None
         if not searching and lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its blobs
             amp = torch.stack([torch.as_tensor(self.trackers[s].adaptive_amplification(b), dtype=q.dtype,
@@ -202,6 +209,21 @@ class BatchTracker:
             self.log_w[index] = result.log_w
         self._sync_rows(rows)
         return result
+
+    def _root_then(self, hands, torsos: list):
+        """``propose`` of the rows: each row's roots moved onto its own measured torso band
+        (``RootProposal``, rows without a measurement keep theirs), then ``hands`` (or None)."""
+        lead = self.lead
+        nan = torch.full((3,), float("nan"))
+        centre = torch.stack([nan if t is None else t.centre_mm.float().cpu() for t in torsos]).to(self.device)  # [G, 3]
+        sigma = torch.tensor([1.0 if t is None else lead.likelihood.torso_sigma_mm(t) for t in torsos],
+                             device=self.device)  # [G]
+        valid = torch.isfinite(centre).all(-1)[:, None, None]  # [G, 1, 1]
+
+        def propose(q):  # [G, N, D]
+            moved = torch.where(valid, lead.root_proposal(q, centre.nan_to_num(), sigma, self.generator), q)
+            return moved if hands is None else hands(moved)
+        return propose
 
     # --------------------------------------------------------------------- step
     def step(self, pairs: Sequence[Pair | None], index: int = 0, time_s: float | None = None) -> list[FrameResult | None]:
@@ -241,9 +263,10 @@ class BatchTracker:
         timings["imaging"] = (t1 - t0) * 1e3
 
         frame_maps = [ImageMaps(maps.gradient[a], maps.shirt[a], maps.skin[a]) for a in range(A)]  # [C, 1, H, W]
-        blobs, shirts = {}, {}
+        blobs, shirts, torsos = {}, {}, {}
         for a, s in enumerate(rows):  # the phases of Tracker.step, per sequence
             blobs[s], shirts[s] = self.trackers[s].perceive(frame_maps[a])
+            torsos[s] = self.trackers[s].measure_torso(frame_maps[a])
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 
@@ -278,7 +301,7 @@ class BatchTracker:
             pos = [rows.index(s) for s in group]
             sel = slice(None) if len(group) == A else torch.tensor(pos, device=maps.gradient.device)
             group_maps = ImageMaps(maps.gradient[sel], maps.shirt[sel], maps.skin[sel])
-            result = self._filter_rows(group, phase, group_maps, [blobs[s] for s in group])
+            result = self._filter_rows(group, phase, group_maps, [blobs[s] for s in group], [torsos[s] for s in group])
             for g, s in enumerate(group):
                 estimates[s] = result.estimate[g]
         if self.device.type == "cuda":

@@ -129,6 +129,15 @@ class TrackerConfig:
     hand_proposal_reach_margin_mm: float = 150.0
     """A hand blob up to this far beyond a particle's arm length still moves its arm (the
     straight arm points at the blob); farther blobs move none."""
+    root_proposal_fraction: float = 0.1
+    """0: off. Otherwise, each frame, this fraction of the particles has its root's x and z
+    moved so that its torso point lies on the shirt region's measured lower-torso centre
+    (``tracking.root_proposal``; the band of ``cues.torso_band_mm``, z noise
+    ``cues.sigma_torso_px`` at the measured depth), chosen at random, after the noise and before
+    the weighing, before the hand proposal. Noise alone cannot follow a person who walks 1 m
+    away in 1.5 s."""
+    root_proposal_lateral_sigma_mm: float = 20.0
+    """The noise (mm) added to the x of the particles the root proposal moves."""
     upright_sigma_rad: float = 0.2
     """0: off. Otherwise a prior on the root's lean (pitch) and tilt (roll): a zero-mean
     Gaussian of this width. The silhouette barely changes when the torso leans toward the
@@ -180,6 +189,9 @@ class TrackerConfig:
                 raise ValueError(f"'tracker.{key}' must be an integer >= {minimum}, got {value!r}")
         if not 0 <= self.hand_proposal_fraction <= 1:
             raise ValueError(f"'tracker.hand_proposal_fraction' must be in [0, 1], got {self.hand_proposal_fraction!r}")
+        if not 0 <= self.root_proposal_fraction <= 1:
+            raise ValueError(f"'tracker.root_proposal_fraction' must be in [0, 1], got {self.root_proposal_fraction!r}")
+        non_negative("tracker.root_proposal_lateral_sigma_mm", self.root_proposal_lateral_sigma_mm)
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")
 

@@ -5,6 +5,8 @@
 and blobs plus the tracker's priors. Two paths give the same numbers: the reference path
 (``cue_inputs`` + ``cues.Likelihood``; any likelihood, differentiable) and the fast path for
 Eq. 2 / Eq. 6 + Eq. 9 (FK particle-last straight into ``grid_sample``'s grid; no gradients).
+Both add the torso depth cue (``cues.torso_depth``) when it is on and the frame's shirt band
+was measured (``make(..., torso=ShirtDepth)``).
 """
 
 from __future__ import annotations
@@ -18,13 +20,21 @@ from torchmocap.blobs import BlobObservation
 from torchmocap.body import BodyModel, EdgeGrid
 from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
                              log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
+from torchmocap.cues.torso_depth import ShirtDepth, log_p_torso_depth
 from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
 
-__all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "split_particles"]
+__all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "split_particles", "torso_band_height_mm"]
 
 FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
 """Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
+
+
+def torso_band_height_mm(subject, band_mm: float) -> float:
+    """Height (mm, along the torso axis from the pelvis) of the middle of the shirt band that
+    ``cues.torso_depth.measure_shirt_depth`` measures: from the hem (``shirt_hem_below_pelvis``
+    below the pelvis) up ``band_mm``."""
+    return -float(subject.shirt_hem_below_pelvis) + 0.5 * float(band_mm)
 
 
 def split_particles(q: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
@@ -74,6 +84,11 @@ class LikelihoodFactory:
         self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
                                                 for side in ("left", "right")], device=device)
         self.partitions = self._make_partitions() if config.tracker.partitioned else None
+        # the torso depth cue's model point: the torso axis at the middle of the measured band
+        # (the shirt region's rows from its hem up ``cues.torso_band_mm``)
+        self.use_torso = config.cues.torso_depth
+        self.pelvis_link = model.link_names.index("pelvis")
+        self.torso_height_mm = torso_band_height_mm(model.subject, config.cues.torso_band_mm)
 
     def _make_partitions(self):
         """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
@@ -109,11 +124,29 @@ class LikelihoodFactory:
             log_p = log_p - 0.5 * (over * over).sum(-1)
         return log_p
 
-    def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor) -> CueInputs:
+    def torso_sigma_mm(self, torso: ShirtDepth) -> float:
+        """The torso depth cue's sigma (mm) at a measurement's depth."""
+        return self.config.cues.sigma_torso_px * torso.mm_per_px
+
+    def torso_depth_from_links(self, link_poses: torch.Tensor) -> torch.Tensor:
+        """``[N, L, 4, 4]`` -> ``[N]`` depth (mm) of the model torso point (the pelvis link's
+        axis at ``torso_height_mm``)."""
+        T = link_poses[:, self.pelvis_link]
+        return T[:, 2, 2] * self.torso_height_mm + T[:, 2, 3]
+
+    def torso_depth_from_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """FK frames particle last ``[F, 3, 4, N]`` -> ``[N]``, as ``torso_depth_from_links``."""
+        T = frames[self.model.fused_fk.out_index[self.pelvis_link]]  # [3, 4, N]
+        return T[2, 2] * self.torso_height_mm + T[2, 3]
+
+    def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor,
+                   torso: ShirtDepth | None = None) -> CueInputs:
         """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
         samples when Eq. 3 is used), the model's face and hand points, and the frame's maps and
-        blobs (``positions [3, 3]`` mm, ``present [3]``)."""
+        blobs (``positions [3, 3]`` mm, ``present [3]``), and with the torso depth cue on and a
+        measured ``torso``, the model torso point's depth."""
         pose = self.model(q)
+        with_torso = self.use_torso and torso is not None
         edges = sampler(pose.link_poses, with_normals=self.needs_normals)
         region_uv = None
         if self.needs_region:
@@ -123,25 +156,29 @@ class LikelihoodFactory:
             maps=maps.gradient, shirt=maps.shirt, edge_uv=edges.uv, edge_normal=edges.normal,
             edge_valid=edges.valid, region_uv=region_uv,
             model_points_mm=self.model.blob_points_from_links(pose.link_poses),
-            blob_positions_mm=positions, blob_present=present)
+            blob_positions_mm=positions, blob_present=present,
+            torso_depth_mm=self.torso_depth_from_links(pose.link_poses) if with_torso else None,
+            torso_measured_mm=torso.depth_mm if with_torso else None,
+            torso_sigma_mm=self.torso_sigma_mm(torso) if with_torso else None)
 
-    def make(self, maps, blobs: BlobObservation, chunked: bool = True):
+    def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
         (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
         ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
-        tied to rows of the maps and blobs, as ``BatchTracker``'s)."""
+        tied to rows of the maps and blobs, as ``BatchTracker``'s) and the shirt band's measured
+        depth ``torso`` (``cues.torso_depth``; None: no torso depth term)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-        stages = self.fast_stages(maps.gradient, positions, present) \
+        stages = self.fast_stages(maps.gradient, positions, present, torso) \
             if self.use_fast_path and maps.gradient.dim() == 4 else None
 
         def fast_fn(q: torch.Tensor) -> torch.Tensor:
             project, read, score = stages
-            points, model_points = project(q)
-            return score(q, read(points), model_points)
+            points, model = project(q)
+            return score(q, read(points), model)
 
         def reference_fn(q: torch.Tensor) -> torch.Tensor:
-            inputs = self.cue_inputs(q, self.sampler, maps, positions, present)
+            inputs = self.cue_inputs(q, self.sampler, maps, positions, present, torso)
             return self.likelihood(inputs) + self.log_prior(q)
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
@@ -159,12 +196,14 @@ class LikelihoodFactory:
         budget = self.config.compute.fast_chunk_points
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
-    def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor):
-        """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``),
-        one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py`` times
-        them apart): ``project(q) -> (GridPoints | None, model points [n, 3, 3] | None)`` (FK and
-        edge points), ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums,
-        model_points) -> [n]`` (Eq. 2 / 6, Eq. 9, the upright prior). The particles stay
+    def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
+                    torso: ShirtDepth | None = None):
+        """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``) and the torso
+        depth cue, one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py``
+        times them apart): ``project(q) -> (GridPoints | None, model)`` (FK and edge points;
+        ``model``: (face and hand points ``[n, 3, 3]`` | None, torso point depth ``[n]`` | None)),
+        ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums, model) -> [n]``
+        (Eq. 2 / 6, Eq. 9, the torso depth cue, the upright prior). The particles stay
         particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses, no
         ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``. No gradients
         (see ``EdgeGrid``)."""
@@ -173,11 +212,14 @@ class LikelihoodFactory:
         squares = "eq2" in terms
         edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
         use_edges, use_blobs = bool(terms & {"eq2", "eq6"}), "eq9" in terms
+        use_torso = self.use_torso and torso is not None
+        torso_sigma = self.torso_sigma_mm(torso) if use_torso else None
 
         def project(q: torch.Tensor):
             frames = self.frames_fn(q)
             return (self.grid_fn(frames) if use_edges else None,
-                    self.model.blob_points_from_frames(frames) if use_blobs else None)
+                    (self.model.blob_points_from_frames(frames) if use_blobs else None,
+                     self.torso_depth_from_frames(frames) if use_torso else None))
 
         def read(points):
             if points is None:
@@ -185,22 +227,26 @@ class LikelihoodFactory:
             return read_edge_sums(gradient, points.grids, cfg.sample_mode, ones, points.inside,
                                   points.num_points, squares=squares)
 
-        def score(q: torch.Tensor, sums, model_points) -> torch.Tensor:
+        def score(q: torch.Tensor, sums, model) -> torch.Tensor:
+            model_points, torso_depth = model
             log_l = self.log_prior(q)
             if sums is not None:
                 log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
             if model_points is not None:
                 log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,
                                                        cfg.blob_depth_weight)
+            if torso_depth is not None:
+                log_l = log_l + log_p_torso_depth(torso_depth, torso.depth_mm, torso_sigma)
             return log_l
 
         return project, read, score
 
-    def make_partition_factors(self, maps, blobs: BlobObservation):
+    def make_partition_factors(self, maps, blobs: BlobObservation, torso: ShirtDepth | None = None):
         """Per-partition log-factors whose sum is the frame's log-likelihood (up to validity
         counts): each factor applies the configured cues to its parts' edge points and its blob,
         with the sigmas rescaled so that the per-point and per-blob weights equal the full
-        likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs)."""
+        likelihood's (Eq. 6 is a mean over points, Eq. 9 a mean over the present blobs); the
+        torso depth cue (``torso``) in the root's factor only."""
         cfg = self.config.cues
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
@@ -215,7 +261,7 @@ class LikelihoodFactory:
             present_k[row] = present[row]
 
             def factor(q, sampler=sampler, cfg_k=cfg_k, present_k=present_k, row=row):
-                inputs = self.cue_inputs(q, sampler, maps, positions, present_k)
+                inputs = self.cue_inputs(q, sampler, maps, positions, present_k, torso if row == 0 else None)
                 log_l = evaluate_log_likelihood(cfg_k, self.likelihood.terms, inputs)
                 return log_l + self.log_prior(q) if row == 0 else log_l  # the root's stage
 

@@ -36,6 +36,7 @@ import torch
 
 from torchmocap.blobs import BlobObservation, ShirtAnchor
 from torchmocap.blobs.shirt import measure_shirt
+from torchmocap.cues.torso_depth import ShirtDepth, measure_shirt_depth
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.filters import FilterConfig, ParticleFilter, StepResult, partitioned_step
 from torchmocap.geometry.camera import StereoRig
@@ -48,7 +49,8 @@ from torchmocap.tracking.evidence import (CamerasSwapped, ShirtNotFound, colours
                                           person_problem, swapped_message)
 from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
 from torchmocap.tracking.initialiser import Initialiser
-from torchmocap.tracking.likelihood import LikelihoodFactory
+from torchmocap.tracking.likelihood import LikelihoodFactory, torso_band_height_mm
+from torchmocap.tracking.root_proposal import RootProposal
 from torchmocap.tracking.state import TrackState
 
 __all__ = ["FrameResult", "STAGES", "Tracker"]
@@ -129,6 +131,10 @@ class Tracker:
         self.arm_cols = torch.tensor([[i(f"{side}_{j}") for j in ARM_DOFS] for side in SIDES])  # [2 arms, 4]
         self.hand_proposal = (HandProposal(self.model, t.hand_proposal_fraction, t.hand_proposal_reach_margin_mm)
                               if t.hand_proposal_fraction > 0 else None)
+        self.root_proposal = (RootProposal(self.model, t.root_proposal_fraction,
+                                           torso_band_height_mm(self.model.subject, config.cues.torso_band_mm),
+                                           t.root_proposal_lateral_sigma_mm)
+                              if t.root_proposal_fraction > 0 else None)
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
         self.reset()
@@ -319,6 +325,7 @@ class Tracker:
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
         blobs, shirt = self.perceive(maps)
+        torso = self.measure_torso(maps)
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
 
@@ -328,13 +335,13 @@ class Tracker:
             timings.update(filter=0.0, estimate=0.0)
             return self.no_estimate(index, time_s, "searching", self.why_not_started(blobs, shirt), blobs, timings)
         searching = st.searching(self.config)
-        fn = self.likelihood.make(maps, blobs)
-        propose = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
+        fn = self.likelihood.make(maps, blobs, torso=torso)
+        propose = self.proposal(blobs, torso)
         partitioned = not searching and self.likelihood.partitions is not None
         result = self.filter_step(
             st.q, st.log_w, fn, propose, searching,
             amplification=None if searching or partitioned else self.adaptive_amplification(blobs),
-            partition_factors=self.likelihood.make_partition_factors(maps, blobs) if partitioned else None)
+            partition_factors=self.likelihood.make_partition_factors(maps, blobs, torso) if partitioned else None)
         st.q, st.log_w = result.q, result.log_w
         if self.device.type == "cuda":
             torch.cuda.synchronize()
@@ -344,6 +351,24 @@ class Tracker:
         out = self.conclude(index, time_s, result.estimate.detach(), maps, blobs, searching, timings)
         timings["estimate"] = (time.perf_counter() - t3) * 1e3
         return out
+
+    def measure_torso(self, maps: ImageMaps) -> ShirtDepth | None:
+        """The shirt region's lower-torso band as triangulated (``cues.torso_depth``), when the
+        torso depth cue or the root proposal uses it; else None."""
+        cfg = self.config
+        if not (cfg.cues.torso_depth or self.root_proposal is not None):
+            return None
+        return measure_shirt_depth(maps.shirt, self.rig, cfg.cues.torso_band_mm)
+
+    def proposal(self, blobs: BlobObservation, torso: ShirtDepth | None):
+        """The filter's ``propose`` of this frame: the root proposal (``torso``), then the hand
+        proposal (``blobs``), those configured; None when neither is."""
+        roots = None if self.root_proposal is None or torso is None else \
+            self.root_proposal.for_shirt(torso, self.likelihood.torso_sigma_mm(torso), self.generator)
+        hands = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
+        if roots is None or hands is None:
+            return roots or hands
+        return lambda q: hands(roots(q))
 
     def why_not_started(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> str:
         """The note of a frame on which no person was found."""

@@ -1,0 +1,110 @@
+"""The torso depth measurement (``cues.torso_depth``) against float64 references: an exact
+disparity on an ideal rig, and a plane rendered through OpenCV's own distortion model."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from torchmocap.cues.torso_depth import log_p_torso_depth, measure_shirt_depth, row_runs
+from torchmocap.geometry.camera import StereoRig
+
+
+def _pair(left: np.ndarray, right: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.stack([left, right]).astype(np.float32))[:, None]
+
+
+def test_rectangle_shifted_by_d_pixels_measures_f_b_over_d():
+    # an ideal rig (no distortion, equal cameras, 110 mm baseline): a region whose columns are
+    # shifted by exactly d pixels has its contours at depth f B / d
+    rig = StereoRig.paper_default()
+    f, B = 390.0, 110.0
+    for d in (12, 18, 25):
+        left = np.zeros((240, 320))
+        right = np.zeros((240, 320))
+        left[60:200, 140:200] = 1
+        right[60:200, 140 - d:200 - d] = 1
+        m = measure_shirt_depth(_pair(left, right), rig, band_mm=400.0)
+        assert m is not None
+        assert m.depth_mm == pytest.approx(f * B / d, rel=1e-6)
+        assert m.mm_per_px == pytest.approx((f * B / d) ** 2 / (f * B), rel=1e-6)
+        # the rows' midpoints: the region's middle column, (139.5 + 199.5) / 2 = 169.5 px
+        assert float(m.centre_mm[0]) == pytest.approx((169.5 - 159.5) * (f * B / d) / f, abs=1e-3)
+        assert m.spread_px == pytest.approx(0.0, abs=1e-6) and m.bottom_in_view
+
+
+def _render_plane_mask(K, dist, R_cam_world, t_cam_world, z_mm, x_range_mm, y_range_mm, size=(320, 240)):
+    """A fronto-parallel rectangle (left camera frame, depth z_mm) as one camera sees it: each
+    pixel undistorted by OpenCV, its ray cut with the plane (float64)."""
+    W, H = size
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    pts = np.stack([u.ravel(), v.ravel()], -1)[:, None]
+    xy = cv2.undistortPoints(pts, K, dist)[:, 0]  # normalised camera coordinates
+    d_cam = np.concatenate([xy, np.ones((len(xy), 1))], -1)
+    R, t = np.asarray(R_cam_world), np.asarray(t_cam_world).reshape(3)
+    c_world = -R.T @ t
+    d_world = d_cam @ R  # R^T d
+    s = (z_mm - c_world[2]) / d_world[:, 2]
+    X = c_world + s[:, None] * d_world
+    inside = ((X[:, 0] > x_range_mm[0]) & (X[:, 0] < x_range_mm[1])
+              & (X[:, 1] > y_range_mm[0]) & (X[:, 1] < y_range_mm[1]))
+    return inside.reshape(H, W).astype(np.float64)
+
+
+@pytest.mark.parametrize("z_mm", [2400.0, 3500.0])
+def test_distorted_rig_plane_depth_within_a_fifth_of_a_pixel(z_mm):
+    # a rig with distortion, different intrinsics and a small rotation (the scenes' calib.yaml):
+    # the measured depth within 0.2 px of disparity of the plane's, its centre within 5 mm (the
+    # masks are binary: an upright straight contour rounds alike in every row, so the mean of
+    # the rows is not much finer than that; 0.11 px at 3.5 m)
+    K1 = np.array([[390.0, 0, 161.3], [0, 390.39, 118.3], [0, 0, 1]])
+    K2 = np.array([[391.56, 0, 157.7], [0, 391.95, 120.7], [0, 0, 1]])
+    D1 = np.array([-0.045, 0.03, 0.0006, -0.0004, 0.0])
+    D2 = np.array([-0.04, 0.024, -0.0005, 0.0003, 0.0])
+    R = cv2.Rodrigues(np.array([0.0043, -0.0157, 0.0026]))[0]
+    T = np.array([-110.0, 0.8, -1.5])
+    rig = StereoRig.create(K1, D1, K2, D2, R, T, 320, 240)
+    xr, yr = (-170.0, 230.0), (-150.0, 380.0)
+    left = _render_plane_mask(K1, D1, np.eye(3), np.zeros(3), z_mm, xr, yr)
+    right = _render_plane_mask(K2, D2, R, T, z_mm, xr, yr)
+    m = measure_shirt_depth(_pair(left, right), rig, band_mm=300.0)
+    assert m is not None and m.rows >= 20
+    mm_per_px = z_mm ** 2 / (390.0 * 110.0)
+    assert abs(m.depth_mm - z_mm) < 0.2 * mm_per_px, (m.depth_mm, z_mm)
+    assert abs(float(m.centre_mm[0]) - 30.0) < 5.0  # the rectangle's middle, x = 30 mm
+
+
+def test_measurement_needs_a_region_in_both_images_in_front_of_the_cameras():
+    rig = StereoRig.paper_default()
+    left = np.zeros((240, 320))
+    left[60:200, 140:200] = 1
+    assert measure_shirt_depth(_pair(left, np.zeros_like(left)), rig) is None
+    swapped = np.zeros_like(left)
+    swapped[60:200, 150:210] = 1  # shifted the wrong way: behind the cameras
+    assert measure_shirt_depth(_pair(left, swapped), rig) is None
+
+
+def test_row_runs_against_a_slow_loop():
+    gen = np.random.default_rng(0)
+    mask = gen.random((40, 50)) < 0.7
+    rows = gen.integers(0, 40, 200)
+    cols = gen.integers(0, 50, 200)
+    first, last, ok = row_runs(mask, rows, cols)
+    for i, (r, c) in enumerate(zip(rows, cols)):
+        if not mask[r, c]:
+            assert not ok[i]
+            continue
+        a = c
+        while a > 0 and mask[r, a - 1]:
+            a -= 1
+        b = c
+        while b < 49 and mask[r, b + 1]:
+            b += 1
+        assert (first[i], last[i]) == (a, b)
+        assert ok[i] == (a > 0 and b < 49)
+
+
+def test_log_p_torso_depth_is_the_gaussian_exponent():
+    z = torch.tensor([2400.0, 2450.0, 2300.0], dtype=torch.float64)
+    out = log_p_torso_depth(z, 2400.0, 50.0)
+    torch.testing.assert_close(out, torch.tensor([0.0, -0.5, -2.0], dtype=torch.float64))
