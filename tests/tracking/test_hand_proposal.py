@@ -83,3 +83,19 @@ def test_the_fraction_of_moved_particles_and_the_batched_rows():
     assert ((share > 0.25) & (share < 0.34)).all(), share
     assert (moved[0, :, right_elbow] != q[0, :, right_elbow]).float().mean() > 0.25
     assert torch.equal(moved[1, :, right_elbow], q[1, :, right_elbow])  # row 1's right blob is missing
+
+
+def test_torso_and_shoulders_from_the_fused_frames_equal_pytorch_kinematics():
+    """The fused FK's particle-last frames, read without ``link_poses``, against the reference
+    chain's (pytorch-kinematics) pelvis rotation and upper-arm origins."""
+    fused, reference = BodyModel(fk="fused"), BodyModel(fk="pk")
+    q = _particles(fused, 64, seed=3)
+    R_torso, shoulders = HandProposal(fused, 0.5).torso_and_shoulders(q)
+    poses = reference.link_poses(q.double()).double()
+    links = fused.link_names
+    arms = [links.index("left_upper_arm"), links.index("right_upper_arm")]
+    torch.testing.assert_close(R_torso.double(), poses[:, links.index("pelvis"), :3, :3], rtol=0, atol=1e-5)
+    torch.testing.assert_close(shoulders.double(), poses[:, arms, :3, 3], rtol=0, atol=1e-2)  # mm, float32 FK
+    pk_R, pk_shoulders = HandProposal(reference, 0.5).torso_and_shoulders(q)  # the link_poses path
+    torch.testing.assert_close(pk_R.double(), R_torso.double(), rtol=0, atol=1e-5)
+    torch.testing.assert_close(pk_shoulders.double(), shoulders.double(), rtol=0, atol=1e-2)

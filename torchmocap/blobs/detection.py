@@ -6,8 +6,11 @@ plausible depth -> triangulate the matched centroids -> label the matches head /
 right_hand (:mod:`torchmocap.blobs.labelling`). Blobs that cannot be found, matched or labelled
 are *missing* (the distance cue then ignores them, paper Eq. 7-9).
 
-Only the connected components run in OpenCV (uint8, CPU); matching and labelling are small
-vectorised tensor ops over all blob pairs / assignments, with no loop over pixels.
+The connected components run in OpenCV (uint8, CPU; their statistics by ``blobs.components``),
+the epipolar distances and triangulations of all ``[M, N]`` centroid pairs in float64 NumPy at
+once (``blobs.host_rig.HostRig``: torch's per-op cost dominates on a few dozen points); matching
+and labelling are small vectorised tensor ops over all blob pairs / assignments, with no loop over
+pixels.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ import cv2
 import numpy as np
 import torch
 
+from torchmocap.blobs.components import component_stats
 from torchmocap.blobs.config import BlobConfig
+from torchmocap.blobs.host_rig import HostRig
 from torchmocap.blobs.labelling import label_blobs
 from torchmocap.blobs.observation import BlobObservation
 
@@ -71,8 +76,7 @@ def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
         :class:`Blobs`, sorted by decreasing area, at most ``config.max_candidates`` of them.
     """
     m = _mask_to_uint8(mask)
-    _, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=config.connectivity,
-                                                              ltype=cv2.CV_32S)
+    _, _, stats, centroids = component_stats(m, config.connectivity)
     stats = torch.from_numpy(stats[1:].astype(np.float64))  # drop the background label 0
     cent = torch.from_numpy(np.ascontiguousarray(centroids[1:], dtype=np.float64))
     area = stats[:, cv2.CC_STAT_AREA]
@@ -110,7 +114,7 @@ def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig(
 
     Args:
         left, right: blobs of the left and right image.
-        rig: :class:`torchmocap.geometry.camera.StereoRig`.
+        rig: :class:`torchmocap.geometry.camera.StereoRig`, or its :class:`HostRig`.
         config: the gates above.
     Returns:
         ``(index_left [K] long, index_right [K] long, X_mm [K, 3] float64)``, sorted by
@@ -120,12 +124,14 @@ def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig(
     if M == 0 or N == 0:
         empty = torch.zeros(0, dtype=torch.long)
         return empty, empty, torch.zeros(0, 3, dtype=torch.float64)
-    uvl = left.centroids_px[:, None, :].expand(M, N, 2)
-    uvr = right.centroids_px[None, :, :].expand(M, N, 2)
-    epi = rig.epipolar_distance(uvl, uvr).to(torch.float64)  # [M, N] px
-    X = rig.triangulate(uvl, uvr).to(torch.float64)  # [M, N, 3] left camera frame
+    host = rig if isinstance(rig, HostRig) else HostRig(rig)
+    uvl = np.broadcast_to(left.centroids_px.numpy()[:, None, :], (M, N, 2))
+    uvr = np.broadcast_to(right.centroids_px.numpy()[None, :, :], (M, N, 2))
+    epi = torch.from_numpy(host.epipolar_distance(uvl, uvr))  # [M, N] px
+    X_np = host.triangulate(uvl, uvr)  # [M, N, 3] left camera frame
+    X = torch.from_numpy(X_np)
     z_left = X[..., 2]
-    z_right = X @ rig.R.to(torch.float64)[2] + rig.T_mm.to(torch.float64)[2]
+    z_right = torch.from_numpy(host.right_depth(X_np))
     size_ratio = torch.maximum(left.areas_px[:, None], right.areas_px[None, :]) / \
         torch.minimum(left.areas_px[:, None], right.areas_px[None, :])
     asp_l = left.boxes_px[:, 3] / left.boxes_px[:, 2]
@@ -182,10 +188,11 @@ class MatchedBlobs:
 
 
 def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
-    """Find the blobs of both skin masks ``[2, 1, H, W]``, match and triangulate them."""
+    """Find the blobs of both skin masks ``[2, 1, H, W]``, match and triangulate them (``rig``: a
+    ``StereoRig`` or its ``HostRig``)."""
     if skin.shape[0] != 2:
         raise ValueError(f"matched_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
-    rig = rig.to(device="cpu", dtype=torch.float64)
+    rig = rig if isinstance(rig, HostRig) else HostRig(rig)
     left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
     il, ir, X = match_blobs(left, right, rig, config)
     return MatchedBlobs(X, torch.stack((left.centroids_px[il], right.centroids_px[ir]), dim=1),
@@ -222,7 +229,7 @@ def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
 class BlobDetector:
     """``BlobDetector(config, rig)(skin, previous=None, predicted_mm=None) -> BlobObservation``.
 
-    A thin stateful wrapper of :func:`detect_blobs` that keeps a float64 CPU copy of the rig.
+    A thin stateful wrapper of :func:`detect_blobs` that keeps the rig's :class:`HostRig`.
     Args:
         config: :class:`BlobConfig`.
         rig: :class:`torchmocap.geometry.camera.StereoRig`.
@@ -230,7 +237,7 @@ class BlobDetector:
 
     def __init__(self, config: BlobConfig | None, rig):
         self.config = BlobConfig() if config is None else config
-        self.rig = rig.to(device="cpu", dtype=torch.float64)
+        self.rig = HostRig(rig)
 
     def __call__(self, skin, previous: BlobObservation | None = None,
                  predicted_mm: torch.Tensor | None = None) -> BlobObservation:

@@ -16,6 +16,8 @@ import cv2
 import numpy as np
 import torch
 
+from torchmocap.blobs.components import component_stats
+from torchmocap.blobs.host_rig import HostRig
 from torchmocap.blobs.observation import BlobObservation
 
 __all__ = ["local_blobs"]
@@ -42,25 +44,26 @@ def _component_near(mask: np.ndarray, centre, half: int, max_area: float, min_ar
     if x0 >= x1 or y0 >= y1:
         return None
     crop = mask[y0:y1, x0:x1]
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    n, labels, stats, cents = component_stats(crop, 8)
     if n < 2:
         return None
-    ys, xs = np.mgrid[y0:y1, x0:x1]
-    d2 = (xs - centre[0]) ** 2 + (ys - centre[1]) ** 2
-    d2 = np.where(labels > 0, d2, np.inf)
-    nearest = int(np.argmin(d2))
-    k = int(labels.flat[nearest])
-    if not np.isfinite(d2.min()) or d2.min() > half * half:
+    ys, xs = np.nonzero(labels)  # the window's skin pixels, in row-major order
+    d2 = (xs + x0 - centre[0]) ** 2 + (ys + y0 - centre[1]) ** 2
+    i = int(np.argmin(d2))  # the first nearest, as over the whole window
+    if not np.isfinite(d2[i]) or d2[i] > half * half:
         return None
+    k = int(labels[ys[i], xs[i]])
     area = float(stats[k, cv2.CC_STAT_AREA])
     if area > max_area or area < min_area:  # merged with skin-coloured background, or a fragment
         return None
-    component = labels == k
-    v = np.flatnonzero(component.any(1))
-    covered = component[v]
-    u_first = covered.argmax(1)
-    u_last = covered.shape[1] - 1 - covered[:, ::-1].argmax(1)
-    whole = None if whole_labels is None else int(whole_labels[y0:y1, x0:x1].flat[nearest])
+    # every row of a connected component's bounding box holds some of it
+    left, top, w, h = (int(stats[k, j]) for j in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                                  cv2.CC_STAT_HEIGHT))
+    covered = labels[top:top + h, left:left + w] == k
+    v = np.arange(top, top + h)
+    u_first = covered.argmax(1) + left
+    u_last = left + w - 1 - covered[:, ::-1].argmax(1)
+    whole = None if whole_labels is None else int(whole_labels[y0 + ys[i], x0 + xs[i]])
     return cents[k] + np.array([x0, y0]), area, (v + y0, u_first + x0, u_last + x0), whole
 
 
@@ -120,7 +123,8 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                 max_epipolar_px: float = 4.0, window_factor: float = 2.5, area_factor: float = 2.5,
                 min_area_factor: float = 0.25, row_edges: bool = True,
                 hand_area_ratio: float = 1.6, hands_off_face: bool = True,
-                one_hand_per_blob: bool = True, drop_border_blobs: bool = True) -> BlobObservation:
+                one_hand_per_blob: bool = True, drop_border_blobs: bool = True,
+                host_rig: HostRig | None = None) -> BlobObservation:
     """Find the face and hand blobs near their predictions.
 
     Args:
@@ -152,16 +156,17 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
             its centroid and row ends, hence its depth (a hand at the left edge of the left
             image is half outside the right one: 600 mm off). A larger skin region it has
             merged with may reach the border elsewhere: that one is not the hand's part.
+        host_rig: ``HostRig(rig)``, made once by the caller (None: made here).
     Returns:
         ``BlobObservation`` (CPU tensors).
     """
-    rig64 = rig.to(dtype=torch.float64)
+    rig64 = rig.to(device="cpu", dtype=torch.float64) if host_rig is None else host_rig.rig64
     masks = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
     # host-side image work on the two masks (not the particle path): each labelled once, whole
     whole_labels = ([cv2.connectedComponents(m, connectivity=8)[1] for m in masks]
                     if hands_off_face or one_hand_per_blob else [None, None])
     pred = torch.as_tensor(predicted_mm, dtype=torch.float64).cpu()
-    uv, z = rig64.project_with_depth(pred)  # [3, 2, 2], [3, 2]
+    uv, z = (t.numpy() for t in rig64.project_with_depth(pred))  # [3, 2, 2], [3, 2]
     focal = float(rig64.left.K[0, 0])
     positions = torch.zeros(3, 3)
     present = torch.zeros(3, dtype=torch.bool)
@@ -177,7 +182,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         r_px = float(radii_mm[k]) * focal / float(z[k].mean())
         half = max(4, int(round(window_factor * r_px)))
         disc = np.pi * r_px ** 2
-        found = [_component_near(masks[c], uv[k, c].numpy(), half, area_factors[k] * disc, min_area_factor * disc,
+        found = [_component_near(masks[c], uv[k, c], half, area_factors[k] * disc, min_area_factor * disc,
                                  whole_labels[c]) for c in range(2)]
         if any(f is None for f in found):
             continue
@@ -191,7 +196,7 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
                 continue
             if max(found[0][1], found[1][1]) > hand_area_ratio * min(found[0][1], found[1][1]):
                 continue
-            gap = float(np.linalg.norm(found[0][0] - uv[k, 0].numpy()))
+            gap = float(np.linalg.norm(found[0][0] - uv[k, 0]))
             other = hand_components.get(3 - k)
             if one_hand_per_blob and other is not None and any(a == b for a, b in zip(components, other[0])):
                 if gap >= other[1]:
@@ -202,14 +207,15 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
         found_rows[k] = ([found[0][0], found[1][0]], [found[0][1], found[1][1]],
                          _triangulation_pair(found, dv, row_edges))
     if found_rows:  # the epipolar check (on the centroids) and triangulation of all found pairs at once
+        host = HostRig(rig64) if host_rig is None else host_rig
         rows = list(found_rows)
-        centres = torch.tensor(np.asarray([found_rows[k][0] for k in rows]), dtype=torch.float64)  # [R, 2, 2]
-        ok = rig64.epipolar_distance(centres[:, 0], centres[:, 1]) <= max_epipolar_px
-        pairs = torch.tensor(np.asarray([found_rows[k][2] for k in rows]), dtype=torch.float64)
-        X = rig64.triangulate(pairs[:, 0], pairs[:, 1]).float()
-        idx = torch.tensor(rows)[ok]
-        positions[idx] = X[ok]
+        centres = np.asarray([found_rows[k][0] for k in rows], dtype=np.float64)  # [R, 2, 2]
+        ok = host.epipolar_distance(centres[:, 0], centres[:, 1]) <= max_epipolar_px
+        pairs = np.asarray([found_rows[k][2] for k in rows], dtype=np.float64)
+        X = host.triangulate(pairs[:, 0], pairs[:, 1]).astype(np.float32)
+        idx = torch.tensor(rows)[torch.from_numpy(ok)]
+        positions[idx] = torch.from_numpy(X[ok])
         present[idx] = True
-        centroids[idx] = pairs[ok].float()
-        areas[idx] = torch.tensor([found_rows[k][1] for k in rows], dtype=torch.float32)[ok]
+        centroids[idx] = torch.from_numpy(pairs[ok].astype(np.float32))
+        areas[idx] = torch.tensor([found_rows[k][1] for k in rows], dtype=torch.float32)[torch.from_numpy(ok)]
     return BlobObservation(positions, present, centroids, areas)

@@ -82,6 +82,29 @@ def find_shirt(shirt: torch.Tensor, rig, min_area_px: int = 200) -> ShirtAnchor 
     return anchor if anchor is not None and anchor.depth_mm > 0 else None
 
 
+_CHAMFER_AXIAL = 0.955
+"""The axial step of OpenCV's 3 x 3 ``DIST_L2`` chamfer distance (the diagonal one, 1.3693, is
+longer): a pixel ``n`` rows or columns away is at least ``0.955 n`` away."""
+
+
+def _distance_within(not_shirt: np.ndarray, u: int, v: int, limit_px: float) -> float:
+    """``cv2.distanceTransform(not_shirt, DIST_L2, 3)`` at pixel ``(u, v)`` where it is at most
+    ``limit_px``; a larger value (the window's, or inf) where it is not.
+
+    The transform runs on a window of the mask that holds every pixel within ``limit_px`` of
+    ``(u, v)`` in the chamfer metric (Chebyshev radius ``limit_px / 0.955``, plus a margin); its
+    shortest paths to those pixels stay inside their bounding box, hence inside the window, so
+    the value there is the whole image's.
+    """
+    H, W = not_shirt.shape
+    half = int(limit_px / _CHAMFER_AXIAL) + 2 if np.isfinite(limit_px) else max(H, W)
+    u0, v0 = max(0, u - half), max(0, v - half)
+    window = not_shirt[v0:min(H, v + half + 1), u0:min(W, u + half + 1)]
+    if window.all():
+        return float("inf")  # no shirt pixel near enough
+    return float(cv2.distanceTransform(window, cv2.DIST_L2, 3)[v - v0, u - u0])
+
+
 def attached_to_shirt(blobs, shirt: torch.Tensor, radii_mm, focal_px: float, factor: float = 2.5,
                       margin_px: float = 2.0):
     """Keep only the blobs that touch the shirt in both images.
@@ -105,14 +128,16 @@ def attached_to_shirt(blobs, shirt: torch.Tensor, radii_mm, focal_px: float, fac
         return blobs
     not_shirt = (shirt[:, 0].detach().cpu().numpy() <= 0.5).astype(np.uint8)
     C, H, W = not_shirt.shape
-    # distance (px) of every pixel to the nearest shirt pixel, per image (host-side, per frame)
-    dist = np.stack([cv2.distanceTransform(not_shirt[c], cv2.DIST_L2, 3) for c in range(C)])
     uv = blobs.centroids_px.round().long()  # [3, C, 2]
     u, v = uv[..., 0].clamp(0, W - 1).numpy(), uv[..., 1].clamp(0, H - 1).numpy()
-    gap = torch.from_numpy(dist[np.arange(C)[None, :], v, u])  # [3, C]
     depth = blobs.positions_mm[:, 2].clamp(min=100.0)
     limit = factor * torch.as_tensor(radii_mm, dtype=torch.float32) * focal_px / depth + margin_px  # [3]
-    keep = blobs.present & (gap <= limit[:, None]).all(-1)
+    present, limit_px = blobs.present.numpy(), limit.numpy()
+    gap = np.full((3, C), np.inf, dtype=np.float32)  # [3, C] px to the nearest shirt pixel (present rows)
+    for k, c in np.ndindex(3, C):  # at most six small windows (host-side, per frame)
+        if present[k]:
+            gap[k, c] = _distance_within(not_shirt[c], int(u[k, c]), int(v[k, c]), float(limit_px[k]))
+    keep = blobs.present & (torch.from_numpy(gap) <= limit[:, None]).all(-1)
     if bool((keep == blobs.present).all()):
         return blobs
     return blobs.only(keep)

@@ -11,6 +11,7 @@ global search as a fallback for the rows missed there, and the face just above t
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from torchmocap.blobs import (BlobDetector, BlobObservation, ShirtAnchor, SkinBackground, assign_nearest,
@@ -115,7 +116,8 @@ class BlobSearch:
         (``options``: its per-call arguments)."""
         b = self.config.blobs
         return local_blobs(skin, self.rig, predicted, self.radii_mm, max_epipolar_px=b.max_epipolar_px,
-                           row_edges=b.row_edge_disparity, drop_border_blobs=b.drop_border_blobs, **options)
+                           row_edges=b.row_edge_disparity, drop_border_blobs=b.drop_border_blobs,
+                           host_rig=self.detector.rig, **options)
 
     def _blob_discs(self, points_mm: torch.Tensor, size) -> torch.Tensor:
         """``[C, 1, H, W]`` bool: discs of ``blob_search.keep_out_radii`` projected radii around
@@ -123,10 +125,21 @@ class BlobSearch:
         H, W = size
         uv, z = self.rig.project_with_depth(points_mm.to(torch.float64))  # [3, C, 2], [3, C]
         r = torch.tensor(self.radii_mm, dtype=torch.float64)[:, None] * self.focal_px / z.clamp(min=100.0)
-        v = torch.arange(H, dtype=torch.float64)[:, None]
-        u = torch.arange(W, dtype=torch.float64)[None, :]
-        d2 = (u - uv[..., 0, None, None]) ** 2 + (v - uv[..., 1, None, None]) ** 2  # [3, C, H, W]
-        return (d2 < (self.settings.keep_out_radii * r[..., None, None]) ** 2).any(0)[:, None]
+        limit2 = ((self.settings.keep_out_radii * r) ** 2).cpu().numpy()  # [3, C] px^2
+        uv = uv.cpu().numpy()
+        out = np.zeros((uv.shape[1], 1, H, W), dtype=bool)
+        for k, c in np.ndindex(limit2.shape):  # six discs; each filled only inside its bounding box
+            (cu, cv_), reach = uv[k, c], np.sqrt(limit2[k, c])
+            if not np.isfinite([cu, cv_, reach]).all():
+                continue  # no pixel lies within a non-finite disc (the comparison is False)
+            u0, u1 = max(0, int(np.floor(cu - reach)) - 1), min(W, int(np.ceil(cu + reach)) + 2)
+            v0, v1 = max(0, int(np.floor(cv_ - reach)) - 1), min(H, int(np.ceil(cv_ + reach)) + 2)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            u = np.arange(u0, u1, dtype=np.float64)[None, :]
+            v = np.arange(v0, v1, dtype=np.float64)[:, None]
+            out[c, 0, v0:v1, u0:u1] |= (u - cu) ** 2 + (v - cv_) ** 2 < limit2[k, c]
+        return torch.from_numpy(out)
 
     def _fallback_blobs(self, skin: torch.Tensor, predicted: torch.Tensor, local: BlobObservation,
                         last_estimate: torch.Tensor) -> BlobObservation:
@@ -141,7 +154,7 @@ class BlobSearch:
         near one the local search has found (``taken_distance_mm``, ``taken_pixels_px``).
         """
         st, s = self.settings, self.model.subject
-        blobs = matched_blobs(skin, self.rig, self.config.blobs)
+        blobs = matched_blobs(skin, self.detector.rig, self.config.blobs)
         if len(blobs) == 0:
             return BlobObservation.missing()
         X = blobs.positions_mm.to(torch.float32)

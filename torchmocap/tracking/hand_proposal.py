@@ -52,6 +52,20 @@ class HandProposal:
         self.elbow_max = float(model.upper[self.arm_cols[0, 3]])
         self.reach_margin_mm = float(reach_margin_mm)
 
+    def torso_and_shoulders(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``q [M, D]`` -> the pelvis rotations ``[M, 3, 3]`` and the shoulders (the upper arms'
+        origins) ``[M, 2, 3]`` (mm). With the fused FK, read from its particle-last frames: the
+        same values as ``link_poses`` without gathering, transposing and padding all L links to
+        ``[M, L, 4, 4]``."""
+        if self.model.fk_kind != "fused":
+            poses = self.model.link_poses(q)
+            return poses[:, self.pelvis_link, :3, :3], poses[:, self.upper_arm_links, :3, 3]
+        fk = self.model.fused_fk
+        T = fk.frames_particles_last(q)  # [F, 3, 4, M]
+        R_torso = T[fk.out_index[self.pelvis_link], :, :3].permute(2, 0, 1)  # [M, 3, 3]
+        shoulders = T[fk.out_index[self.upper_arm_links], :, 3].permute(2, 0, 1)  # [M, 2, 3]
+        return R_torso, shoulders
+
     def __call__(self, q: torch.Tensor, hands_mm: torch.Tensor, present: torch.Tensor,
                  generator: torch.Generator) -> torch.Tensor:
         """Particles with some arms moved onto the hand blobs.
@@ -66,9 +80,9 @@ class HandProposal:
             ``[..., N, D]``, clamped to the limits.
         """
         *lead, N, D = q.shape
-        poses = self.model.link_poses(q.reshape(-1, D)).reshape(*lead, N, -1, 4, 4).to(q.dtype)
-        R_torso = poses[..., self.pelvis_link, None, :3, :3].expand(*lead, N, 2, 3, 3)  # [..., N, 2, 3, 3]
-        shoulders = poses[..., self.upper_arm_links, :3, 3]  # [..., N, 2, 3]
+        R_torso, shoulders = self.torso_and_shoulders(q.reshape(-1, D))
+        R_torso = R_torso.reshape(*lead, N, 1, 3, 3).expand(*lead, N, 2, 3, 3).to(q.dtype)  # [..., N, 2, 3, 3]
+        shoulders = shoulders.reshape(*lead, N, 2, 3).to(q.dtype)  # [..., N, 2, 3]
         arm_q = q[..., self.arm_cols]  # [..., N, 2, 4]
         target = hands_mm.to(q)[..., None, :, :].expand_as(shoulders)
         solved, reachable = arm_to_point(R_torso, shoulders, target, arm_q, self.sign, self.upper_mm,
