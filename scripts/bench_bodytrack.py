@@ -4,8 +4,8 @@
     python scripts/bench_bodytrack.py --parsec PARSEC [--scene SEQ] [--out table.md]
 
 PARSEC (``--parsec``): a git mirror of the PARSEC suite (bare or not) or an unpacked PARSEC
-tree, e.g. ``git clone https://github.com/bamos/parsec-benchmark`` (or the ``fetch`` tool of
-our tool library, which leaves a bare mirror). bodytrack (``pkgs/apps/bodytrack``: Deutscher's
+tree, e.g. ``git clone https://github.com/bamos/parsec-benchmark`` (or ``git clone --mirror``).
+bodytrack (``pkgs/apps/bodytrack``: Deutscher's
 annealed particle filter, Intel 2006, Apache 2.0) is extracted into ``--work`` (default a
 temporary folder) and built there with g++: its pthreads version, the .cpp files compiled
 directly (no configure / automake) with PARSEC's gcc flags (``config/gcc.bldconf`` +
