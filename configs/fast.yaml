@@ -125,3 +125,4 @@ compute:
   chunk_particles: 500
   fast_chunk_points: 1100000
   compile: true
+  read_ahead_frames: 8

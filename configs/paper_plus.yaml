@@ -39,7 +39,7 @@ imaging:
   spread_kernel: 5
   spread_sigma: 1.0
   skin_opening_px: 3
-  backend: kornia
+  backend: auto
 blobs:
   min_area_px: 20
   max_area_px: 6000
@@ -136,3 +136,4 @@ compute:
   chunk_particles: 500
   fast_chunk_points: 1100000
   compile: false
+  read_ahead_frames: 8

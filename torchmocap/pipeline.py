@@ -25,10 +25,10 @@ from torchmocap.metrics import summarise
 from torchmocap.outputs import RunWriter
 from torchmocap.outputs.manifest import inputs_manifest, run_manifest, utc_now
 from torchmocap.outputs.run_folder import prepare_output_folder
-from torchmocap.sources import SequenceError, open_sequence
+from torchmocap.sources import ReadAhead, SequenceError, open_sequence
 from torchmocap.tracking import Tracker
 from torchmocap.tracking.memory import check_particles_fit
-from torchmocap.viz import OverlayWriter, draw_overlay
+from torchmocap.viz import OverlayWriter
 
 __all__ = ["track_sequence", "report_summary", "software_versions"]
 
@@ -85,6 +85,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
     seq_name = str(seq_path)
     out = Path(out_dir)
     seq = open_sequence(seq_path) if is_folder else seq_path
+    if is_folder and cfg.compute.read_ahead_frames > 0:  # PNG decoding overlaps the tracking
+        seq = ReadAhead(seq, depth=cfg.compute.read_ahead_frames)
     try:
         tracker = Tracker(cfg, seq.rig, seq.subject, fps=seq.fps)
         check_particles_fit(tracker)
@@ -140,8 +142,9 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                         text = f"{frame.index:4d} {result.state} conf {result.confidence:.2f}"
                         truth_k = truth[frame.index] if truth is not None else None
                         q = result.q if result.has_estimate else None
-                        overlay_writer.write(draw_overlay(frame.left, frame.right, tracker.model, tracker.sampler,
-                                                          seq.rig, q, result.blobs, text, truth_k))
+                        # the FK here; projecting, drawing and encoding on the writer's thread
+                        overlay_writer.write_frame(frame.left, frame.right, tracker.model, tracker.sampler, seq.rig,
+                                                   q, result.blobs, text, truth_k)
                     if bar is not None:
                         bar.update(1)
                 if not summary["interrupted"] and (failure := tracker.colour_search_failure(seq_name)) is not None:

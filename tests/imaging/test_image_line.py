@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from torchmocap.imaging import ImageLine, ImageMaps, ImagingConfig
-from torchmocap.imaging.line import boundary_edges, open_mask, straight_edge_peak
+from torchmocap.imaging.line import boundary_edges, open_mask, resolve_backend, straight_edge_peak
 
 BLUE = (30, 60, 160)  # RGB shirt colour: hue ~226 deg, S ~0.64, I ~0.33
 SKIN = (220, 170, 140)  # hue ~22 deg, S ~0.21, I ~0.69
@@ -160,3 +160,64 @@ def test_skin_mask_is_opened_in_both_backends():
         raw = ImageLine(ImagingConfig(skin_opening_px=1), backend=backend)(list(imgs)).skin[:, 0]
         assert raw[:, 20:22, 35:50].all() and not skin[:, 20:22, 35:50].any(), backend
         assert skin[:, 12:28, 12:28].all(), backend
+
+
+def test_auto_backend_is_opencv_on_the_cpu_and_kornia_on_cuda():
+    assert ImagingConfig().backend == "auto"
+    assert ImageLine().backend == "opencv"  # no device: the CPU
+    assert ImageLine(device="cpu").backend == ImageLine(device=torch.device("cpu")).backend == "opencv"
+    assert ImageLine(device="cuda").backend == ImageLine(device=torch.device("cuda", 0)).backend == "kornia"
+    assert ImageLine(ImagingConfig(backend="kornia"), device="cpu").backend == "kornia"  # explicit: kept
+    assert ImageLine(ImagingConfig(backend="opencv"), device="cuda").backend == "opencv"
+    assert ImageLine(device="cuda", backend="opencv").backend == "opencv"
+    with pytest.raises(ValueError, match="backend"):
+        resolve_backend("ivt")
+
+
+def test_tracker_on_the_cpu_runs_the_opencv_line():
+    from torchmocap.config import TrackConfig, replace_path
+    from torchmocap.geometry import StereoRig
+    from torchmocap.tracking import Tracker
+
+    cfg = replace_path(TrackConfig(), "compute.device", "cpu")
+    assert Tracker(cfg, StereoRig.paper_default(64, 48)).image_line.backend == "opencv"
+    kornia = replace_path(cfg, "imaging.backend", "kornia")
+    assert Tracker(kornia, StereoRig.paper_default(64, 48)).image_line.backend == "kornia"
+
+
+@pytest.fixture(scope="module")
+def rendered_frames(tmp_path_factory):
+    """Three stereo frames of a rendered cluttered scene (textured background, skin-coloured and
+    blue objects, shading), 160 x 120: [T, 2, H, W, 3] uint8 RGB."""
+    from torchmocap.sources import open_sequence
+    from torchmocap.synth.scene import make_scene
+
+    path = tmp_path_factory.mktemp("line") / "wave"
+    make_scene("procedural:wave", "cluttered", 0.1, 0, path, width=160, height=120, progress=None)
+    seq = open_sequence(path)
+    return np.stack([np.stack((f.left, f.right)) for f in seq.frames()])
+
+
+def test_backends_agree_on_rendered_frames(rendered_frames):
+    """The OpenCV line (the CPU default) against kornia's (the reference) on rendered frames,
+    with the default colour intervals and with intervals learned from the frame (bounds right at
+    the colours of the image). Tolerance: at most 0.1% of the mask pixels may differ (a pixel
+    whose HSI value lies on an interval bound to float32 rounding: the two backends compute hue
+    and saturation by different formulas); where the shirt masks agree the gradient maps agree
+    to 1e-5 (float32 blurs in another order)."""
+    from torchmocap.imaging.colors import learn_colors
+
+    learned = learn_colors(rendered_frames[0, 0])
+    for cfg in (ImagingConfig(), ImagingConfig(shirt_hsi=learned.shirt_hsi, skin_hsi=learned.skin_hsi)):
+        for pair in rendered_frames:
+            a = ImageLine(cfg, backend="kornia")(torch.from_numpy(pair).permute(0, 3, 1, 2))
+            b = ImageLine(cfg, backend="opencv")(pair)
+            for name in ("shirt", "skin"):
+                ma, mb = getattr(a, name), getattr(b, name)
+                assert ma.mean() > 0.005, name  # the frame does show the colour
+                assert (ma != mb).float().mean() <= 0.001, name
+            # the gradient at a pixel depends on the shirt mask within the spread kernel (5 x 5)
+            near_diff = torch.nn.functional.max_pool2d((a.shirt != b.shirt).float(), 7, 1, 3) > 0
+            diff = (a.gradient - b.gradient).abs()
+            assert float(diff[~near_diff].max()) < 1e-5
+            assert float(diff.mean()) < 1e-4

@@ -146,3 +146,45 @@ def test_corrupt_frame_warns_and_is_missing(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert not seq[1].missing
+
+
+def test_read_ahead_warns_of_a_corrupt_frame_when_that_frame_is_taken(tmp_path):
+    """Through the read-ahead thread (what ``track`` reads a folder with): the same frames as
+    reading on the caller's thread, the warning naming the file raised on the caller's thread
+    when frame 2 comes out (the reader has decoded the frames after it by then), not before."""
+    import threading
+    import time
+
+    from torchmocap.sources import ReadAhead
+
+    imgs = _write_seq(tmp_path / "seq")
+    (tmp_path / "seq" / "right" / "000002.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"garbage" * 10)
+    ra = ReadAhead(open_sequence(tmp_path / "seq"), depth=T)
+    seen, lefts = [], {}  # (frame index taken, warning messages so far, missing); images
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for f in ra.frames():
+            time.sleep(0.05)  # the reader runs ahead meanwhile
+            seen.append((f.index, [str(w.message) for w in caught], f.missing))
+            lefts[f.index] = f.left
+    assert [i for i, _, _ in seen] == list(range(T))
+    assert [m for _, m, _ in seen[:2]] == [[], []]  # frames 0 and 1: no warning yet
+    for _, messages, _ in seen[2:]:
+        assert len(messages) == 1 and "000002.png" in messages[0] and "frame 2 is marked missing" in messages[0]
+    assert [missing for _, _, missing in seen] == [False, False, True, False, False]
+    for i in (0, 1, 3, 4):
+        np.testing.assert_array_equal(lefts[i], imgs[0][i][..., ::-1])
+    assert not ra.running and threading.current_thread() is threading.main_thread()
+
+
+def test_read_ahead_raises_a_wrong_sized_frame_at_that_frame(tmp_path):
+    from torchmocap.sources import ReadAhead
+
+    _write_seq(tmp_path / "seq")
+    seq = open_sequence(tmp_path / "seq")
+    cv2.imwrite(str(tmp_path / "seq" / "left" / "000003.png"), np.zeros((H, W + 2, 3), np.uint8))  # after opening
+    taken = []
+    with pytest.raises(SequenceError, match=r"000003\.png: image is 66x48"):
+        for f in ReadAhead(seq, depth=T).frames():
+            taken.append(f.index)
+    assert taken == [0, 1, 2]

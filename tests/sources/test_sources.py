@@ -294,3 +294,28 @@ def test_track_cli_side_by_side_with_debug_maps(tmp_path, calib, capsys):
     assert "--side-by-side needs --calib CALIB.yaml" in capsys.readouterr().err
     assert main([str(tmp_path / "seq"), "--live", "0", "1", "--calib", str(calib), "--out", str(other), "--quiet"]) == 2
     assert "give one input" in capsys.readouterr().err
+
+
+def test_track_reads_a_folder_ahead_unless_told_not_to(tmp_path_factory, tmp_path, monkeypatch):
+    """``track_sequence`` on a folder: frames decoded on the read-ahead thread
+    (``compute.read_ahead_frames``), with 0 on the tracking thread; the same rows either way."""
+    from conftest import tiny_scene
+    from torchmocap.config import TrackConfig, replace_path
+    from torchmocap.pipeline import track_sequence
+    from torchmocap.sources import sequence
+
+    readers = {}  # image file -> the threads that decoded it
+    read = sequence._ImageFolders._read
+    monkeypatch.setattr(sequence._ImageFolders, "_read", staticmethod(
+        lambda path: readers.setdefault(path.name, set()).add(threading.current_thread().name) or read(path)))
+    seq = tiny_scene(tmp_path_factory, "wave")
+    rows = {}
+    for depth in (3, 0):
+        readers.clear()
+        cfg = replace_path(replace_path(TrackConfig(), "filter.particles", 100), "compute.read_ahead_frames", depth)
+        track_sequence(seq, tmp_path / f"run{depth}", cfg, max_frames=4, quiet=True)
+        # frames 1-3 (frame 0 is also read by the colour check when the folder opens)
+        threads = set().union(*(readers[f"{i:06d}.png"] for i in (1, 2, 3)))
+        assert threads == ({"torchmocap-readahead"} if depth else {"MainThread"}), depth
+        rows[depth] = (tmp_path / f"run{depth}" / "poses.csv").read_text()
+    assert rows[3] == rows[0] and len(rows[0].splitlines()) == 5

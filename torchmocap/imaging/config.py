@@ -17,7 +17,7 @@ from dataclasses import dataclass
 HSIInterval = tuple[float, float, float, float, float, float]
 """``(h_min, h_max, s_min, s_max, i_min, i_max)``: hue in degrees, S and I in [0, 1]."""
 
-BACKENDS = ("kornia", "opencv")
+BACKENDS = ("auto", "kornia", "opencv")
 
 
 def _check_interval(name: str, iv) -> None:
@@ -69,9 +69,10 @@ class ImagingConfig:
     other shifts that image's centroid by pixels, i.e. the triangulated depth by hundreds of mm.
     The opening removes anything narrower than its side. Odd.
     """
-    backend: str = "kornia"
-    """Implementation: "kornia" (torch tensors, any device) or "opencv" (CPU, OpenCV on
-    uint8/float32 numpy images, fastest on the CPU). Both give the same maps up to rounding.
+    backend: str = "auto"
+    """Implementation: "auto" (OpenCV on the CPU, kornia on CUDA), "kornia" (torch tensors, any
+    device; the reference) or "opencv" (CPU, OpenCV on uint8/float32 numpy images, several times
+    faster on the CPU). Both give the same maps up to rounding.
     """
 
     def __post_init__(self) -> None:

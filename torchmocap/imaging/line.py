@@ -37,7 +37,7 @@ from torchmocap.imaging.config import ImagingConfig
 from torchmocap.imaging.hsi import in_interval, rgb_to_hsi, to_float_rgb
 
 __all__ = ["ImageMaps", "ImageLine", "as_image_batch", "boundary_edges", "spread_edges",
-           "straight_edge_peak", "image_maps_kornia", "image_maps_opencv"]
+           "straight_edge_peak", "image_maps_kornia", "image_maps_opencv", "resolve_backend"]
 
 
 @dataclass(frozen=True)
@@ -262,23 +262,41 @@ def image_maps_opencv(images: ImagesLike, config: ImagingConfig) -> ImageMaps:
     return ImageMaps(gradient=grad, shirt=shirt, skin=skin)
 
 
+def resolve_backend(backend: str, device: torch.device | str | None = None) -> str:
+    """The image line's implementation for ``backend`` on ``device``: ``"auto"`` is ``"kornia"``
+    on a CUDA device and ``"opencv"`` elsewhere (the CPU, or no device given: on the CPU the
+    OpenCV line is several times faster; scripts/benchmark.py prints both); ``"kornia"`` and
+    ``"opencv"`` stay as they are.
+
+    Raises:
+        ValueError: an unknown backend.
+    """
+    if backend == "auto":
+        return "kornia" if device is not None and torch.device(device).type == "cuda" else "opencv"
+    if backend not in ("kornia", "opencv"):
+        raise ValueError(f"backend: must be 'auto', 'kornia' or 'opencv', got {backend!r}")
+    return backend
+
+
 class ImageLine:
     """The stereo image processing line: ``ImageLine(config)(images) -> ImageMaps``.
 
     Args:
         config: :class:`ImagingConfig` (colour intervals, kernels, default backend).
-        backend: ``"kornia"`` or ``"opencv"``; overrides ``config.backend`` when given.
+        backend: ``"auto"``, ``"kornia"`` or ``"opencv"``; overrides ``config.backend`` when given.
+        device: the device the maps are for (the tracker's): it decides ``"auto"``
+            (:func:`resolve_backend`; None: the CPU).
 
+    ``backend`` (attribute): the implementation in use, ``"kornia"`` or ``"opencv"``.
     Call with the stereo pair ``[C, 3, H, W]`` RGB (uint8 or float in [0, 1]), or C RGB
     ``[H, W, 3]`` numpy arrays; returns :class:`ImageMaps` (``[C, 1, H, W]`` float32 maps, on
     the input's device for kornia, on the CPU for opencv).
     """
 
-    def __init__(self, config: ImagingConfig | None = None, backend: str | None = None):
+    def __init__(self, config: ImagingConfig | None = None, backend: str | None = None,
+                 device: torch.device | str | None = None):
         config = ImagingConfig() if config is None else config
-        backend = config.backend if backend is None else backend
-        if backend not in ("kornia", "opencv"):
-            raise ValueError(f"backend: must be 'kornia' or 'opencv', got {backend!r}")
+        backend = resolve_backend(config.backend if backend is None else backend, device)
         self.config = config
         self.backend = backend
         self._impl = image_maps_kornia if backend == "kornia" else image_maps_opencv

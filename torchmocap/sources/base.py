@@ -18,6 +18,7 @@ colour images) and :func:`decoded_frame_count` (a video's true length, not its h
 from __future__ import annotations
 
 import os
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,8 +30,8 @@ import numpy as np
 from torchmocap.body import SubjectError, SubjectMeasurements, load_subject
 from torchmocap.geometry import CalibrationError, StereoRig, load_calib
 
-__all__ = ["SequenceError", "Frame", "FrameSource", "decoded_frame_count", "has_colour", "load_rig_and_subject",
-           "require_colour"]
+__all__ = ["SequenceError", "Frame", "FrameSource", "decoded_frame_count", "deferred_frame_warnings", "has_colour",
+           "load_rig_and_subject", "require_colour", "warn_frame"]
 
 
 class SequenceError(ValueError):
@@ -53,6 +54,33 @@ class Frame:
     left: np.ndarray | None
     right: np.ndarray | None
     missing: bool = False
+
+
+_DEFERRED = threading.local()
+
+
+def warn_frame(message: str) -> None:
+    """The warning of one frame (an unreadable file, a gap): a ``UserWarning`` now, or, on a
+    thread inside :func:`deferred_frame_warnings` (the read-ahead thread), kept for the
+    consumer, which raises it when it takes that frame (so it comes at the frame it belongs
+    to, not frames early)."""
+    pending = getattr(_DEFERRED, "messages", None)
+    if pending is None:
+        warnings.warn(message, UserWarning, stacklevel=3)
+    else:
+        pending.append(message)
+
+
+class deferred_frame_warnings:
+    """``with deferred_frame_warnings() as messages:``: on this thread, :func:`warn_frame` appends
+    to ``messages`` (a list the caller empties as it hands frames on) instead of warning."""
+
+    def __enter__(self) -> list[str]:
+        _DEFERRED.messages = []
+        return _DEFERRED.messages
+
+    def __exit__(self, *exc) -> None:
+        _DEFERRED.messages = None
 
 
 COLOUR_CHROMA = 16

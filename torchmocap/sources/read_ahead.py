@@ -6,8 +6,9 @@ from __future__ import annotations
 import os
 import queue
 import threading
+import warnings
 
-from torchmocap.sources.base import FrameSource
+from torchmocap.sources.base import FrameSource, deferred_frame_warnings
 
 __all__ = ["Delegate", "ReadAhead"]
 
@@ -53,9 +54,10 @@ class ReadAhead(Delegate):
     and decoding overlap the tracking of earlier frames.
 
     Frames come out in the order the wrapped source yields them. An exception raised while
-    reading is re-raised in the consumer at the point where the failed frame would have come.
-    Leaving the iteration early (``break``, an exception in the consumer, ``close()``) stops the
-    thread and waits for it.
+    reading is re-raised in the consumer at the point where the failed frame would have come;
+    the warnings of a frame (``sources.base.warn_frame``: an unreadable file, named) are raised
+    in the consumer when it takes that frame. Leaving the iteration early (``break``, an
+    exception in the consumer, Ctrl-C, ``close()``) stops the thread and waits for it.
 
     Args:
         source: any Sequence-like source (an opened sequence folder or a source here).
@@ -68,8 +70,8 @@ class ReadAhead(Delegate):
 
     def __init__(self, source, depth: int = 8, drop_oldest: bool = False):
         super().__init__(source)
-        if int(depth) < 1:
-            raise ValueError(f"ReadAhead: depth must be >= 1, got {depth!r}")
+        if isinstance(depth, bool) or int(depth) != depth or int(depth) < 1:
+            raise ValueError(f"ReadAhead: depth must be an integer >= 1, got {depth!r}")
         self.depth = int(depth)
         self.drop_oldest = bool(drop_oldest)
         self.discarded = 0
@@ -78,10 +80,12 @@ class ReadAhead(Delegate):
         self._queue: queue.Queue | None = None
 
     def _producer(self, it, q: queue.Queue, stop: threading.Event) -> None:
-        def put(item) -> bool:
+        def put(item, messages: list[str]) -> bool:
+            entry = (item, tuple(messages))
+            messages.clear()
             while not stop.is_set():
                 try:
-                    q.put(item, timeout=0.05)
+                    q.put(entry, timeout=0.05)
                     return True
                 except queue.Full:
                     if self.drop_oldest and item is not _END and not isinstance(item, _Failure):
@@ -94,18 +98,19 @@ class ReadAhead(Delegate):
                             pass
             return False
 
-        try:
-            for frame in it:
-                if not put(frame):
-                    break
-            else:
-                put(_END)
-        except BaseException as exc:  # re-raised in the consumer
-            put(_Failure(exc))
-        finally:
-            close = getattr(it, "close", None)
-            if close is not None:
-                close()
+        with deferred_frame_warnings() as messages:
+            try:
+                for frame in it:
+                    if not put(frame, messages):
+                        break
+                else:
+                    put(_END, messages)
+            except BaseException as exc:  # re-raised in the consumer
+                put(_Failure(exc), messages)
+            finally:
+                close = getattr(it, "close", None)
+                if close is not None:
+                    close()
 
     def _iter_frames(self, start, stop, step):
         self._shutdown()
@@ -118,7 +123,9 @@ class ReadAhead(Delegate):
         thread.start()
         try:
             while True:
-                item = q.get()
+                item, messages = q.get()
+                for message in messages:  # the frame's warnings, at the frame they belong to
+                    warnings.warn(message, UserWarning, stacklevel=2)
                 if item is _END:
                     return
                 if isinstance(item, _Failure):

@@ -32,7 +32,7 @@ import numpy as np
 from torchmocap.body import JOINT_NAMES
 from torchmocap.schema import read_yaml
 from torchmocap.sources.base import (Frame, SequenceError, decoded_frame_count, load_rig, load_subject_or_default,
-                                     require_colour)
+                                     require_colour, warn_frame)
 from torchmocap.sources.numbering import FramePairs, pair_by_number
 
 __all__ = ["SequenceError", "Frame", "Sequence", "open_sequence", "IMAGE_SUFFIXES"]
@@ -197,7 +197,7 @@ class Sequence:
                     raise SequenceError(f"{where}: image is {img.shape[1]}x{img.shape[0]}, but "
                                         f"{self.path / 'calib.yaml'} says {self.rig.width}x{self.rig.height}")
             return Frame(i, i / self.fps, left, right, False)
-        warnings.warn(f"{problem}: frame {i} is marked missing", stacklevel=2)
+        warn_frame(f"{problem}: frame {i} is marked missing")
         return Frame(i, i / self.fps, None, None, True)
 
     def frames(self, start: int = 0, stop: int | None = None, step: int = 1) -> Iterator[Frame]:

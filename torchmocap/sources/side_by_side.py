@@ -4,13 +4,13 @@ interface every source offers."""
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from torchmocap.sources.base import Frame, FrameSource, SequenceError, calibration_of, decoded_frame_count, require_colour
+from torchmocap.sources.base import (Frame, FrameSource, SequenceError, calibration_of, decoded_frame_count,
+                                     require_colour, warn_frame)
 
 __all__ = ["SideBySideSource"]
 
@@ -81,7 +81,7 @@ class SideBySideSource(FrameSource):
         self._next = i + 1
         if not ok or img is None:
             if warn:
-                warnings.warn(f"{self.path}: frame {i} unreadable: frame {i} is marked missing", stacklevel=2)
+                warn_frame(f"{self.path}: frame {i} unreadable: frame {i} is marked missing")
             return Frame(i, i / self.fps, None, None, True)
         rgb = img[..., ::-1]
         W = self.rig.width

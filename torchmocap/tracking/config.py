@@ -282,10 +282,13 @@ class ComputeConfig:
     """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): a compile of
     ~16 s on first use for each particle chunk shape, then a faster filter step. Needs a C++
     compiler; without one the tracker warns and runs eagerly."""
+    read_ahead_frames: int = 8
+    """A sequence folder's frames are read and decoded this many frames ahead on a background
+    thread, while the tracker works on earlier ones (0: read on the tracking thread)."""
 
     def __post_init__(self):
         choice("compute.device", self.device, ("auto", "cpu", "cuda"))
-        for key in ("chunk_particles", "fast_chunk_points"):
+        for key in ("chunk_particles", "fast_chunk_points", "read_ahead_frames"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"'compute.{key}' must be an integer >= 0, got {value!r}")

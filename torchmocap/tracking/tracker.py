@@ -113,7 +113,7 @@ class Tracker:
         t = config.tracker
         self.model = BodyModel(subject, config.body.kind, config.body.fk).to(self.device)
         self.sampler = self.model.edge_sampler(rig, config.body.edge_spacing_px, config.body.min_distance_mm)
-        self.image_line = ImageLine(config.imaging)
+        self.image_line = ImageLine(config.imaging, device=self.device)  # imaging.backend auto: by the device
         self.color_note = "configured colour intervals"
         self.colors_learned = False
         self.colour_frames = 0  # frames on which the colours were looked for
@@ -178,7 +178,8 @@ class Tracker:
         t = self.config.tracker
         self.colour_frames += 1
         try:
-            self.image_line, self.color_note = learn_image_line(left, right, self.config.imaging, self.person_in)
+            line, self.color_note = learn_image_line(left, right, self.config.imaging, self.person_in)
+            self.image_line = ImageLine(line.config, device=self.device)
         except (ShirtNotFound, CamerasSwapped) as exc:
             swapped = isinstance(exc, CamerasSwapped)
             self.swap_run = self.swap_run + 1 if swapped else 0

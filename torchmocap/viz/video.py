@@ -2,7 +2,8 @@
 OpenCV's MPEG-4 Part 2 (``mp4v``) with a one-line note.
 
 :class:`VideoWriter` takes RGB frames (``[H, W, 3]`` uint8, all of one size) and encodes them
-in a background thread, so the caller (the tracking loop) only hands a frame over: H.264
+in a background thread, so the caller (the tracking loop) only hands a frame over (or, with
+:meth:`VideoWriter.write_later`, what to draw it from: the drawing runs there too): H.264
 (``libx264``, ``yuv420p``, ``+faststart``: the index first, so a browser starts playing before
 the download ends), width and height padded to even numbers (``yuv420p`` needs them) by
 repeating the last column / row. :func:`h264_available` says which codec a writer will use.
@@ -15,6 +16,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -99,16 +101,27 @@ class VideoWriter:
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ValueError(f"{self.path}: frames must be [H, W, 3] uint8 RGB, got {rgb.shape} {rgb.dtype}")
+        self._put(rgb.copy(), rgb.shape[0], rgb.shape[1])
+
+    def write_later(self, make: Callable[[], np.ndarray], height: int, width: int) -> None:
+        """Queue a frame that the encoder thread makes: ``make()`` returns it (``[height, width,
+        3]`` uint8 RGB), e.g. by drawing an overlay, so that the drawing too stays off the
+        caller's thread. ``make`` must use only what the caller no longer changes. A frame of
+        another size, or an exception in ``make``, is raised by the next :meth:`write` or by
+        :meth:`close` as ``RuntimeError`` naming the file, as the encoder's errors."""
+        self._raise_error()
+        self._put(make, int(height), int(width))
+
+    def _put(self, item, h: int, w: int) -> None:
+        """Queue a frame or a frame maker of ``h x w`` pixels (the first starts the encoder)."""
         if self._thread is None:
-            h, w = rgb.shape[:2]
             self.size = (w + w % 2, h + h % 2) if self.codec == "h264" else (w, h)
             self._start(w, h)
-        elif rgb.shape[:2] != self._in_shape:
-            raise ValueError(f"{self.path}: frame of {rgb.shape[1]}x{rgb.shape[0]} after frames of "
-                             f"{self._in_shape[1]}x{self._in_shape[0]}")
+        elif (h, w) != self._in_shape:
+            raise ValueError(f"{self.path}: frame of {w}x{h} after frames of {self._in_shape[1]}x{self._in_shape[0]}")
         while True:  # wait for room, but notice a dead encoder
             try:
-                self._queue.put(rgb.copy(), timeout=0.5)
+                self._queue.put(item, timeout=0.5)
                 self.frames_queued += 1
                 break
             except queue.Full:
@@ -166,13 +179,21 @@ class VideoWriter:
                 if rgb is _END:
                     break
                 if self._error is None:
-                    self._encode(rgb)
+                    self._encode(self._made(rgb) if callable(rgb) else rgb)
                     self.frames_written += 1
         except BaseException as exc:  # handed to the caller's thread
             self._error = exc
             self._drain()
         finally:
             self._finish()
+
+    def _made(self, make: Callable[[], np.ndarray]) -> np.ndarray:
+        """The frame of a :meth:`write_later` maker, checked against the video's size."""
+        rgb = np.asarray(make())
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8 or rgb.shape[:2] != self._in_shape:
+            raise ValueError(f"a frame maker returned {rgb.shape} {rgb.dtype}, expected {self._in_shape[0]}x"
+                             f"{self._in_shape[1]}x3 uint8 RGB")
+        return rgb
 
     def _drain(self) -> None:
         while self._queue.get() is not _END:
