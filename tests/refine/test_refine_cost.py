@@ -104,3 +104,73 @@ def test_trajectory_refinement_towards_the_truth_and_smooth(scene):
     filled = start.clone()
     filled[5] = 0.5 * (start[4] + start[6])
     assert acc(q) < 0.5 * acc(filled)
+
+
+def test_grid_path_equals_the_reference_path_float64(scene):
+    """The refinement's log-likelihood (``GridLogLikelihood``: the fast path written for autograd)
+    gives the reference path's values and gradients, each frame's rows on their own maps, in
+    float64 (poses near the truth and farther off, partly outside the image)."""
+    tracker, evidence, truth = _setup(scene, frames=(8, 16))
+    tracker.model.double()
+    tracker.sampler.double()
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    assert cost.grid is not None  # the default likelihood takes the fast path
+    evidence = evidence.to(torch.float64)
+    gen = torch.Generator().manual_seed(11)
+    q = torch.stack([truth.double() + _perturbation(17, gen, s, 400 * s).double() for s in (0.02, 0.1, 0.3)], 1)
+    q[1, 2, 0] += 900.0  # one pose mostly out of the image
+    a = q.clone().requires_grad_(True)
+    b = q.clone().requires_grad_(True)
+    grid = cost.log_likelihood(a, evidence)
+    reference = cost.reference_log_likelihood(b, evidence)
+    # the grid constants (EdgeGrid's pixel -> [-1, 1] map) were computed in float32: ~1e-8 relative
+    torch.testing.assert_close(grid, reference, rtol=1e-7, atol=1e-5)
+    (ga,) = torch.autograd.grad(grid.sum(), a)
+    (gb,) = torch.autograd.grad(reference.sum(), b)
+    torch.testing.assert_close(ga, gb, rtol=1e-5, atol=1e-5)
+    assert float(gb.abs().sum()) > 0
+
+
+def test_refinement_runs_on_one_cpu_thread_and_restores_the_count(scene):
+    """A per-frame batch is refined on one intra-op thread; the caller's count is restored."""
+    from torchmocap.refine import frame
+
+    tracker, evidence, truth = _setup(scene)
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    seen = []
+
+    class Spy(FrameCost):
+        def __call__(self, q, ev, prior):
+            seen.append(torch.get_num_threads())
+            return super().__call__(q, ev, prior)
+
+    spy = Spy(tracker.likelihood, tracker.model, RefineSettings())
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        frame.refine_poses(spy, truth[:, None], evidence, truth, steps=2)
+        assert seen == [1, 1, 1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+    q, c = frame.refine_poses(cost, truth[:, None], evidence, truth, steps=2)
+    assert q.shape == truth.shape and bool(torch.isfinite(c).all())
+
+
+def test_refine_settings_come_from_the_configuration(scene, tmp_path):
+    """``track --refine frame --config``: the YAML's ``refine`` section reaches the per-frame
+    refiner; a bad value is one error naming the file and the key."""
+    from torchmocap.config import ConfigError, config_from_dict, load_config
+    from torchmocap.refine.online import FrameRefiner
+
+    seq = open_sequence(scene)
+    cfg = config_from_dict({"compute": {"device": "cpu"}, "filter": {"particles": 50},
+                            "refine": {"steps": 2, "candidates": 3, "prior_scale": 5.0}})
+    tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
+    settings = FrameRefiner().cost_for(tracker).settings
+    assert (settings.steps, settings.candidates, settings.prior_scale) == (2, 3, 5.0)
+    assert FrameRefiner(RefineSettings(steps=4)).cost_for(tracker).settings.steps == 4  # explicit wins
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("refine:\n  candidates: 0\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml.*refine\.candidates"):
+        load_config(bad)

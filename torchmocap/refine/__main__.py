@@ -8,7 +8,6 @@ summary.json, config.yaml, subject.yaml), so ``export``, ``evaluate`` and the pl
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -16,7 +15,6 @@ import torch
 
 from torchmocap.cli_common import USER_ERRORS, positive_float, positive_int, run_command
 from torchmocap.outputs import ExportError
-from torchmocap.refine.cost import RefineSettings
 from torchmocap.refine.offline import MODES, refine_run
 
 __all__ = ["build_parser", "main"]
@@ -43,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _settings(args) -> RefineSettings:
+def _settings(args) -> dict:
+    """The command line's changes to the run's ``refine`` settings (field -> value)."""
     changes = {}
     if args.steps is not None:
         changes["trajectory_steps" if args.mode == "trajectory" else "steps"] = args.steps
@@ -51,7 +50,7 @@ def _settings(args) -> RefineSettings:
         changes["accel_sigma_rad"] = args.accel_sigma_rad
     if args.accel_sigma_mm is not None:
         changes["accel_sigma_mm"] = args.accel_sigma_mm
-    return dataclasses.replace(RefineSettings(), **changes)
+    return changes
 
 
 def main(argv=None) -> int:
@@ -65,7 +64,7 @@ def _run(args, argv) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
-    summary = refine_run(args.run, args.seq, out, args.mode, _settings(args), overwrite=args.overwrite,
+    summary = refine_run(args.run, args.seq, out, args.mode, overrides=_settings(args), overwrite=args.overwrite,
                          command=["python", "-m", "torchmocap.refine", *argv])
     r = summary["refine"]
     print(f"refined {summary['frames']} frames ({args.mode}): {r['ms_per_frame']:.1f} ms a frame "

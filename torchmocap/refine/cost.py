@@ -12,7 +12,10 @@ for B poses on each of F frames (the frames' maps and blobs in one ``FrameEviden
          + 1/2 |relu(lower - q, q - upper) / limit_sigma|^2   (per DOF: rad or mm)
 
 through FK, projection and lens distortion. No host synchronisation: one batched call of the
-likelihood on ``[F * B, D]`` rows, each row reading its own frame's maps.
+likelihood on ``[F * B, D]`` rows, each row reading its own frame's maps. When the tracker's
+likelihood takes its fast path (Eq. 2 / 6 + Eq. 9, fused FK: the default) the log-likelihood is
+``GridLogLikelihood``, the fast path's numbers written for autograd (a third fewer operations
+than the reference path and none of its thin GEMMs); otherwise the reference path.
 """
 
 from __future__ import annotations
@@ -24,35 +27,15 @@ import torch
 from torchmocap.blobs import BlobObservation
 from torchmocap.body import BodyModel
 from torchmocap.imaging import ImageMaps
+from torchmocap.refine.grid_cost import GridLogLikelihood
+from torchmocap.tracking.config import RefineConfig
 from torchmocap.tracking.likelihood import LikelihoodFactory
 
 __all__ = ["FrameCost", "FrameEvidence", "RefineSettings"]
 
-
-@dataclass(frozen=True)
-class RefineSettings:
-    """The refinement's settings (rad for angles, mm for the root translation)."""
-
-    steps: int = 6
-    """Optimiser steps of the per-frame refinement."""
-    step_sigmas: float = 0.3
-    """Adam's learning rate in units of each DOF's motion noise sigma (``BodyModel.noise_sigma``)."""
-    prior_scale: float = 3.0
-    """The prior towards the filter's estimate: a Gaussian of ``prior_scale * noise_sigma`` per DOF."""
-    limit_sigma_rad: float = 0.02
-    """Soft joint limits: a quadratic penalty beyond ``model.lower/upper`` of this sigma (angles)."""
-    limit_sigma_mm: float = 10.0
-    """... and of this sigma for the root translation."""
-    candidates: int = 1
-    """Poses refined per frame: the estimate, plus the filter's best ``candidates - 1`` particles."""
-    trajectory_steps: int = 150
-    """Adam steps of the trajectory refinement."""
-    accel_sigma_rad: float = 0.02
-    """Smoothness: a Gaussian on each angle's second difference (rad / frame^2) at 30 fps."""
-    accel_sigma_mm: float = 6.0
-    """... and on the root translation's second difference (mm / frame^2) at 30 fps."""
-    smooth_closeness: float = 1.0
-    """Smoother: the closeness to the estimates, a Gaussian of ``smooth_closeness * noise_sigma``."""
+RefineSettings = RefineConfig
+"""The refinement's settings: the tracker configuration's ``refine`` section
+(``tracking.config.RefineConfig``; steps, learning rate, prior, limits, candidates, smoothness)."""
 
 
 @dataclass
@@ -107,9 +90,17 @@ class FrameCost:
         self.likelihood, self.model, self.settings = likelihood, model, settings
         s = settings
         self.limit_sigma = torch.where(model.is_angle, s.limit_sigma_rad, s.limit_sigma_mm)  # [D]
+        self.grid = GridLogLikelihood(likelihood) if likelihood.use_fast_path else None
 
     def log_likelihood(self, q: torch.Tensor, evidence: FrameEvidence) -> torch.Tensor:
-        """``q [F, B, D]`` -> ``[F, B]``, the tracker's log p(z | q) of each row on its frame."""
+        """``q [F, B, D]`` -> ``[F, B]``, the tracker's log p(z | q) of each row on its frame
+        (``GridLogLikelihood`` when the tracker's likelihood has its fast path)."""
+        if self.grid is None:
+            return self.reference_log_likelihood(q, evidence)
+        return self.grid(q, evidence.maps.gradient, evidence.positions_mm, evidence.present)
+
+    def reference_log_likelihood(self, q: torch.Tensor, evidence: FrameEvidence) -> torch.Tensor:
+        """``log_likelihood`` on the tracker's reference path (``cue_inputs`` + ``cues.Likelihood``)."""
         F, B, D = q.shape
         positions = evidence.positions_mm[:, None].expand(F, B, 3, 3).reshape(F * B, 3, 3)
         present = evidence.present[:, None].expand(F, B, 3).reshape(F * B, 3)

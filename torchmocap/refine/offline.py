@@ -17,6 +17,7 @@ the run's previous estimate. Frames without an estimate stay without one (state 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Callable
@@ -93,11 +94,13 @@ def refine_estimates(tracker: Tracker, q: torch.Tensor, evidence: list, mode: st
     return torch.where(valid[:, None], out, float("nan"))
 
 
-def refine_run(run_dir, seq_path, out_dir, mode: str = "trajectory", settings: RefineSettings = RefineSettings(),
-               overwrite: bool = False, log: Callable = print, command: list[str] | None = None) -> dict:
+def refine_run(run_dir, seq_path, out_dir, mode: str = "trajectory", settings: RefineSettings | None = None,
+               overwrite: bool = False, log: Callable = print, command: list[str] | None = None,
+               overrides: dict | None = None) -> dict:
     """Refine the run in ``run_dir`` on the sequence ``seq_path`` into ``out_dir``; returns the
     summary (``summary.json``: ``refine`` {mode, source_run, ms_per_frame, settings}, frames,
-    states, and ``metrics`` where the sequence has ground truth).
+    states, and ``metrics`` where the sequence has ground truth). ``settings`` default to the
+    run's configuration's ``refine`` section, with ``overrides`` (field -> value) applied.
 
     Raises:
         ValueError: an unknown mode. ExportError/ConfigError: an unreadable run.
@@ -117,6 +120,7 @@ def refine_run(run_dir, seq_path, out_dir, mode: str = "trajectory", settings: R
             raise OutputFolderError(f"--out {out_dir}: is the run to refine; choose another folder with --out")
         prepare_output_folder(Path(out_dir), [Path(seq_path)], overwrite=overwrite, log=log)
         tracker = Tracker(run.config, seq.rig, run.subject, fps=seq.fps)
+        settings = dataclasses.replace(run.config.refine if settings is None else settings, **(overrides or {}))
         if run.dof_names != tracker.model.dof_names:
             raise SequenceError(f"{run_dir}: poses.csv's DOFs are not the configuration's body model's")
         q = torch.from_numpy(run.q).float()

@@ -28,10 +28,11 @@ class FrameRefiner:
     """Refines each frame's estimate of a ``Tracker`` (module docstring).
 
     Args:
-        settings: ``RefineSettings`` (``steps``, ``candidates``, the prior and limits).
+        settings: ``RefineSettings`` (``steps``, ``candidates``, the prior and limits); None: the
+            tracker's configuration's ``refine`` section (``track --refine frame --config``).
     """
 
-    def __init__(self, settings: RefineSettings = RefineSettings()):
+    def __init__(self, settings: RefineSettings | None = None):
         self.settings = settings
         self._cost: FrameCost | None = None
         self._tracker: Tracker | None = None
@@ -39,7 +40,8 @@ class FrameRefiner:
     def cost_for(self, tracker: Tracker) -> FrameCost:
         """The refinement cost on ``tracker``'s likelihood and model (built once per tracker)."""
         if self._tracker is not tracker:
-            self._cost, self._tracker = FrameCost(tracker.likelihood, tracker.model, self.settings), tracker
+            settings = tracker.config.refine if self.settings is None else self.settings
+            self._cost, self._tracker = FrameCost(tracker.likelihood, tracker.model, settings), tracker
         return self._cost
 
     def __call__(self, tracker: Tracker, left: np.ndarray | None, right: np.ndarray | None,
@@ -54,9 +56,9 @@ class FrameRefiner:
         device = tracker.device
         evidence = FrameEvidence.single(maps, result.blobs, device)
         estimate = result.q.to(device)
-        st = tracker.state
-        q0 = candidate_poses(estimate, st.q, st.log_w, self.settings.candidates)[None]  # [1, B, D]
-        q, _ = refine_poses(self.cost_for(tracker), q0, evidence, estimate[None])
+        st, cost = tracker.state, self.cost_for(tracker)
+        q0 = candidate_poses(estimate, st.q, st.log_w, cost.settings.candidates)[None]  # [1, B, D]
+        q, _ = refine_poses(cost, q0, evidence, estimate[None])
         with torch.no_grad():
             keypoints = tracker.model.keypoints(q)[0].cpu()
         q = q[0].detach().cpu()  # the one host read, after the loop

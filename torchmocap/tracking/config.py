@@ -20,7 +20,7 @@ from torchmocap.imaging.config import ImagingConfig
 from torchmocap.schema import (ConfigError, choice, dataclass_from_dict, dataclass_to_dict, non_negative, positive,
                                read_yaml)
 
-__all__ = ["BlobSearchConfig", "ComputeConfig", "ConfigError", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
+__all__ = ["BlobSearchConfig", "ComputeConfig", "ConfigError", "RefineConfig", "TrackerConfig", "TrackConfig", "load_config", "save_config", "config_from_dict",
            "config_to_dict", "replace_path"]
 
 
@@ -295,6 +295,43 @@ class ComputeConfig:
 
 
 @dataclass(frozen=True)
+class RefineConfig:
+    """The differentiable refinement of the estimates (``track --refine``, ``python -m
+    torchmocap.refine``, ``torchmocap.refine.RefineSettings``; docs/refinement.md). Angles in
+    rad, the root translation in mm."""
+
+    steps: int = 6
+    """Adam steps of the per-frame refinement (``track --refine frame``)."""
+    step_sigmas: float = 0.3
+    """Adam's learning rate in units of each DOF's motion noise sigma (``BodyModel.noise_sigma``)."""
+    prior_scale: float = 3.0
+    """The prior towards the filter's estimate: a Gaussian of ``prior_scale * noise_sigma`` per DOF."""
+    limit_sigma_rad: float = 0.02
+    """Soft joint limits: a quadratic penalty beyond the body's limits of this sigma (angles)."""
+    limit_sigma_mm: float = 10.0
+    """... and of this sigma for the root translation."""
+    candidates: int = 1
+    """Poses refined per frame as one batch: the estimate, plus the filter's best ``candidates - 1`` particles."""
+    trajectory_steps: int = 150
+    """Adam steps of the trajectory refinement (``track --refine trajectory``)."""
+    accel_sigma_rad: float = 0.02
+    """Smoothness: a Gaussian on each angle's second difference (rad / frame^2) at 30 fps."""
+    accel_sigma_mm: float = 6.0
+    """... and on the root translation's second difference (mm / frame^2) at 30 fps."""
+    smooth_closeness: float = 1.0
+    """Smoother: the closeness to the estimates, a Gaussian of ``smooth_closeness * noise_sigma``."""
+
+    def __post_init__(self):
+        for key, least in (("steps", 0), ("candidates", 1), ("trajectory_steps", 0)):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"'refine.{key}' must be an integer >= {least}, got {value!r}")
+        for key in ("step_sigmas", "prior_scale", "limit_sigma_rad", "limit_sigma_mm", "accel_sigma_rad",
+                    "accel_sigma_mm", "smooth_closeness"):
+            positive(f"refine.{key}", getattr(self, key))
+
+
+@dataclass(frozen=True)
 class TrackConfig:
     """The whole tracker's configuration: one frozen dataclass per pipeline stage, then the
     method around the filter (``tracker``, ``blob_search``) and how it is computed (``compute``)."""
@@ -307,6 +344,7 @@ class TrackConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     blob_search: BlobSearchConfig = field(default_factory=BlobSearchConfig)
     compute: ComputeConfig = field(default_factory=ComputeConfig)
+    refine: RefineConfig = field(default_factory=RefineConfig)
 
 
 def config_from_dict(data: dict, where: str = "<dict>") -> TrackConfig:
