@@ -13,8 +13,11 @@ intervals show the person, and a note saying which colour it took. In order of p
 Each must show a person to start on, by the tracker's own start-up test (``Tracker.person_in``,
 ``tracking.evidence.person_problem``): its shirt mask has a region of human size in both
 images, at a depth in range, with consistent disparity, and a face blob above it. A candidate that
-triangulates behind the cameras says the images are swapped (``CamerasSwapped``); none left
-raises ``ShirtNotFound``, whose message names the colours tool.
+triangulates behind the cameras, and shows a person by the same test once the two images are
+swapped, says the images are swapped (``CamerasSwapped``: a shirt-coloured region matched to
+another region of the other image, in clutter, triangulates behind the cameras too, but its
+swapped images show nobody); none left raises ``ShirtNotFound``, whose message names the
+colours tool.
 """
 
 from __future__ import annotations
@@ -74,7 +77,8 @@ def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig
         line = ImageLine(dataclasses.replace(imaging, shirt_hsi=tuple(shirt), skin_hsi=tuple(skin)), backend="opencv")
         problem, anchor = person_problem(line(stereo))
         if anchor is not None and anchor.depth_mm < 0 and swapped is None:
-            swapped = anchor
+            if person_problem(line(np.ascontiguousarray(stereo[::-1])))[0] is None:
+                swapped = anchor  # the images swapped show the person: the cameras are swapped
         if problem is not None:
             reasons.append(f"{hue_name(*shirt[:2])} {_fmt(shirt[:2])}: {problem}")
             return None

@@ -214,6 +214,15 @@ class Tracker:
         blobs = BlobSearch(self.config, self.model, self.rig).find(maps, shirt, None, None, False)
         return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor
 
+    def swapped_shows_person(self, maps: ImageMaps, shirt: ShirtAnchor) -> bool:
+        """Whether a shirt region behind the cameras (``shirt``, measured on ``maps``) means
+        swapped cameras: it lies at a person's distance (``evidence.looks_swapped``) and the
+        two images swapped show a person by the start-up's test."""
+        if not looks_swapped(shirt, self.config.tracker):
+            return False
+        flipped = ImageMaps(maps.gradient.flip(0), maps.shirt.flip(0), maps.skin.flip(0))
+        return self.person_in(flipped)[0] is None
+
     def take_color_note(self) -> str | None:
         """The colour note once, on the frame the colours were learned (for the console)."""
         note, self.color_news = self.color_news, None
@@ -234,7 +243,7 @@ class Tracker:
         need_shirt = st.starting and (t.init_anchor == "shirt" or cfg.blob_search.local_search or t.init_needs_person)
         shirt = measure_shirt(maps.shirt, self.rig) if need_shirt else None
         if shirt is not None and shirt.depth_mm <= 0:
-            if not self.started and looks_swapped(shirt, t):  # before the first start: left and right swapped?
+            if not self.started and self.swapped_shows_person(maps, shirt):  # before the first start: swapped?
                 self.swap_run += 1
                 if self.swap_run >= t.swap_check_frames:
                     raise CamerasSwapped(swapped_message(shirt))
