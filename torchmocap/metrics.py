@@ -17,14 +17,23 @@ def per_frame_error_mm(est: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.linalg.norm(est - truth, axis=-1).mean(-1)
 
 
+def _mean_over_frames(values: np.ndarray) -> np.ndarray:
+    """Mean over the leading (frame) axis of the finite entries; NaN, without a warning, where
+    no frame has one (a run without any estimate)."""
+    finite = np.isfinite(values)
+    count = finite.sum(axis=0)
+    total = np.where(finite, values, 0.0).sum(axis=0)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
 def mpjpe_mm(est: np.ndarray, truth: np.ndarray, start: int = 0) -> float:
     """Mean per-joint position error over frames ``start:`` (mm)."""
-    return float(np.nanmean(per_frame_error_mm(est[start:], truth[start:])))
+    return float(_mean_over_frames(per_frame_error_mm(est[start:], truth[start:])))
 
 
 def per_joint_error_mm(est: np.ndarray, truth: np.ndarray, start: int = 0) -> np.ndarray:
     """``[K]`` mean error of each joint over frames ``start:``."""
-    return np.nanmean(np.linalg.norm(est[start:] - truth[start:], axis=-1), axis=0)
+    return _mean_over_frames(np.linalg.norm(est[start:] - truth[start:], axis=-1))
 
 
 def pck(est: np.ndarray, truth: np.ndarray, threshold_mm: float = 100.0, start: int = 0) -> float:
@@ -38,7 +47,8 @@ def jitter_mm(est: np.ndarray, truth: np.ndarray, start: int = 0) -> float:
     """Mean norm of the second difference of joint positions, minus the truth's (mm/frame^2)."""
     def acc(x):
         x = x[start:]
-        return np.nanmean(np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=-1)) if len(x) > 2 else float("nan")
+        return float(_mean_over_frames(np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=-1).ravel())) \
+            if len(x) > 2 else float("nan")
     return float(acc(est) - acc(truth))
 
 
