@@ -55,6 +55,13 @@ def suite_entries(mocap_dir: Path | None, levels, procedural=None):
     return out
 
 
+def motions_arg(text: str) -> str:
+    """``--motions``: ``all`` or a count of clips >= 1."""
+    if text == "all" or (text.isdigit() and int(text) >= 1):
+        return text
+    raise argparse.ArgumentTypeError(f"expected 'all' or a number of clips >= 1, got {text!r}")
+
+
 def split_entries(mocap_dir: Path, split: str, levels, motions: str, seconds: float):
     """(name, motion spec, level, seed, scene settings, view) for the split's clips x levels."""
     count = None if motions == "all" else int(motions)
@@ -85,7 +92,7 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true", help="re-render sequences that exist")
     p.add_argument("--split", choices=SPLITS, default=None,
                    help="write this split of the development suite (levels default clean,cluttered,dense,hard)")
-    p.add_argument("--motions", default=None,
+    p.add_argument("--motions", default=None, type=motions_arg,
                    help="--split: the first K clips of the split, or 'all' (default: all clips of the split "
                         "without the report reserve)")
     args = p.parse_args(argv)
