@@ -109,3 +109,31 @@ def test_the_demo_does_not_replace_a_run_of_another_sequence(tmp_path_factory, t
     assert track.main(["--out", str(out), "--max-frames", "2", "--particles", "60", "--quiet"]) == 2
     assert "holds another run" in capsys.readouterr().err
     assert (out / "summary.json").read_bytes() == before and not (out / "demo_scene").exists()
+
+
+def test_make_suite_writes_a_randomised_tagged_split(tmp_path, monkeypatch):
+    """--split: the split's clips (here a packaged clip under a report clip's name), each sequence with its drawn
+    settings in meta.yaml, a randomised person whose subject.yaml is not the truth, and tags from its truth."""
+    monkeypatch.syspath_prepend(str(SCRIPTS))
+    mod = _script("make_suite")
+    from torchmocap.synth.splits import REPORT_MOTIONS, plan_sequence
+
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / f"{REPORT_MOTIONS[0]}.bvh").symlink_to(PACKAGED_MOCAP / "cmu_002_03.bvh")
+    out = tmp_path / "report"
+    assert mod.main(["--split", "report", "--motions", "1", "--mocap-dir", str(clips), "--out", str(out),
+                     "--levels", "clean", "--seconds", "0.3", "--size", "64x48"]) == 0
+    suite = yaml.safe_load((out / "suite.yaml").read_text())
+    (entry,) = suite["sequences"]
+    plan = plan_sequence("report", REPORT_MOTIONS[0], "clean", clip_seconds=86 / 60, seconds=0.3)
+    assert suite["split"] == "report" and entry["name"] == plan.name and entry["seed"] == plan.seed
+    assert entry["settings"] == plan.settings and entry["view"] == plan.view
+    meta = yaml.safe_load((out / plan.name / "meta.yaml").read_text())
+    assert meta["scene"]["facing_deg"] == plan.settings["facing_deg"] and meta["scene"]["randomise_body"]
+    given = yaml.safe_load((out / plan.name / "subject.yaml").read_text())
+    true = meta["body"]["subject_true"]
+    errors = [given[k] / true[k] - 1 for k in ("shoulder_width", "torso_length", "upper_arm_length")]
+    assert all(abs(e) <= 0.04 + 1e-6 for e in errors) and any(abs(e) > 1e-4 for e in errors)  # lengths +-4 %
+    assert entry["tags"]["level"] == "clean" and entry["tags"]["shirt_family"] == plan.settings["shirt_family"]
+    assert mod.main(["--split", "report", "--motions", "2", "--mocap-dir", str(clips), "--out", str(out)]) == 2
