@@ -72,6 +72,12 @@ def test_distorted_rig_plane_depth_within_a_fifth_of_a_pixel(z_mm):
     mm_per_px = z_mm ** 2 / (390.0 * 110.0)
     assert abs(m.depth_mm - z_mm) < 0.2 * mm_per_px, (m.depth_mm, z_mm)
     assert abs(float(m.centre_mm[0]) - 30.0) < 5.0  # the rectangle's middle, x = 30 mm
+    # the tracker's path: the same measurement on the rig's float64 NumPy geometry
+    from torchmocap.blobs.host_rig import HostRig
+
+    host = measure_shirt_depth(_pair(left, right), rig, band_mm=300.0, host_rig=HostRig(rig))
+    assert host.rows == m.rows and abs(host.depth_mm - m.depth_mm) < 1e-6
+    assert torch.allclose(host.centre_mm.double(), m.centre_mm.double(), atol=1e-4)
 
 
 def test_measurement_needs_a_region_in_both_images_in_front_of_the_cameras():

@@ -93,7 +93,7 @@ def _interquartile_mean(x: torch.Tensor) -> torch.Tensor:
 
 
 def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_area_px: int = 200,
-                        min_rows: int = 6) -> ShirtDepth | None:
+                        min_rows: int = 6, host_rig=None) -> ShirtDepth | None:
     """Triangulate the lower-torso band of the shirt region, row by row.
 
     Args:
@@ -102,6 +102,8 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
         band_mm: the band's height above the region's bottom row (mm at the coarse depth).
         min_area_px: the smallest region (each image's largest component) measured.
         min_rows: fewer matched rows than this give None.
+        host_rig: the same rig's float64 NumPy geometry (``blobs.host_rig.HostRig``: the same
+            formulas, without torch's per-call overhead; the tracker keeps one), or None.
     Returns:
         the ``ShirtDepth``, or None when either image has no region, the region triangulates
         behind the cameras, or too few rows match.
@@ -112,7 +114,15 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
         return None
     L, R = comps
     H, W = L.shape
-    rig64 = rig.to(dtype=torch.float64)
+    rig64 = rig.to(dtype=torch.float64) if host_rig is None else host_rig.rig64
+    if host_rig is None:
+        def triangulate(uv_left: np.ndarray, uv_right: np.ndarray) -> np.ndarray:
+            return rig64.triangulate(torch.from_numpy(uv_left), torch.from_numpy(uv_right)).numpy()
+
+        def undistort_left(uv: np.ndarray) -> np.ndarray:
+            return rig64.left.undistort(torch.from_numpy(uv)).numpy()
+    else:
+        triangulate, undistort_left = host_rig.triangulate, host_rig.left.undistort
     fx, fy = float(rig64.left.K[0, 0]), float(rig64.left.K[1, 1])
     # coarse depth: the two regions' median columns at their lower rows' middle (as ShirtAnchor)
     coarse = []
@@ -120,7 +130,7 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
         ys, xs = np.nonzero(comp)
         lower = ys >= ys.min() + (ys.max() - ys.min()) // 3
         coarse.append((float(np.median(xs[lower])), float(np.median(ys[lower]))))
-    X0 = rig64.triangulate(torch.tensor(coarse[0], dtype=torch.float64), torch.tensor(coarse[1], dtype=torch.float64))
+    X0 = triangulate(np.array(coarse[0], dtype=np.float64), np.array(coarse[1], dtype=np.float64))
     z0 = float(X0[2])
     if not np.isfinite(z0) or z0 <= 0:
         return None
@@ -131,15 +141,15 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
     col = int(round(coarse[0][0]))
     first_l, last_l, ok_l = row_runs(L, rows, np.full(len(rows), col))
     # the right image's row and torso column of every left row: the left pixels projected at z0
-    uv_l = torch.tensor(np.stack([np.full(len(rows), coarse[0][0]), rows], -1), dtype=torch.float64)
-    ray = torch.cat((rig64.left.undistort(uv_l), torch.ones(len(rows), 1, dtype=torch.float64)), -1)
-    uv_r = rig64.right.project(ray * z0)  # [M, 2]
-    v_r = uv_r[:, 1].numpy()
+    uv_l = np.stack([np.full(len(rows), coarse[0][0]), rows], -1).astype(np.float64)
+    ray = np.concatenate((undistort_left(uv_l), np.ones((len(rows), 1))), -1)
+    uv_r = rig64.right.project(torch.from_numpy(ray * z0)).numpy()  # [M, 2]
+    v_r = uv_r[:, 1]
     r0 = np.floor(v_r).astype(int)
     a = v_r - r0
     inside = (r0 >= 0) & (r0 + 1 <= H - 1)
     r0c = np.clip(r0, 0, H - 2)
-    col_r = np.clip(np.round(uv_r[:, 0].numpy()).astype(int), 0, W - 1)
+    col_r = np.clip(np.round(uv_r[:, 0]).astype(int), 0, W - 1)
     f0, l0, ok0 = row_runs(R, r0c, col_r)
     f1, l1, ok1 = row_runs(R, r0c + 1, col_r)
     ok = ok_l & ok0 & ok1 & inside
@@ -152,7 +162,7 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
     w = a[ok]
     right_u = np.stack([(1 - w) * f0[ok] + w * f1[ok] - 0.5, (1 - w) * l0[ok] + w * l1[ok] + 0.5])  # [2, M]
     right_pts = np.stack([right_u, np.broadcast_to(v_r[ok], right_u.shape)], -1)
-    X = rig64.triangulate(torch.from_numpy(left_pts), torch.from_numpy(np.ascontiguousarray(right_pts)))  # [2, M, 3]
+    X = torch.from_numpy(triangulate(left_pts, np.ascontiguousarray(right_pts)))  # [2, M, 3]
     mid = 0.5 * (X[0] + X[1])  # [M, 3]
     mid = mid[torch.isfinite(mid).all(-1) & (mid[:, 2] > 0)]
     if mid.shape[0] < min_rows:
