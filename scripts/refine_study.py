@@ -3,6 +3,7 @@ refinement, smoothing only, and N = 200 + per-frame refinement against N = 1000 
 scenes of CMU clips the tracker was not tuned on.
 
     python scripts/refine_study.py --mocap-dir DIR --out OUT [--clips cmu_002_01,...] [--levels clean,cluttered]
+    python scripts/refine_study.py --suite REPORT_SPLIT --levels clean --out OUT
 
 Each clip is rendered (``torchmocap.synth.scene.make_scene``, 320 x 240, ``--seconds``, seed
 ``--seed``) at the levels in turn (clip i at level i mod len(levels), or every level with
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 import torch
 
 from torchmocap.config import TrackConfig, replace_path
@@ -135,7 +137,10 @@ def plot(curves: dict, path: Path, title: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--mocap-dir", required=True, type=Path, help="folder of the CMU BVH clips")
+    ap.add_argument("--mocap-dir", type=Path, default=None, help="folder of the CMU BVH clips (to render --clips)")
+    ap.add_argument("--suite", type=Path, default=None,
+                    help="study the sequences of this suite at --levels instead of rendering --clips (e.g. the "
+                         "development suite's report split: scripts/make_suite.py --split report)")
     ap.add_argument("--clips", default=CLIPS, help="comma-separated clip names (files CLIP.bvh)")
     ap.add_argument("--levels", default="clean,cluttered")
     ap.add_argument("--all-levels", action="store_true", help="every clip at every level (default: alternate)")
@@ -150,15 +155,24 @@ def main(argv=None) -> int:
     scenes_dir = args.scenes or args.out / "scenes"
     levels = args.levels.split(",")
     clips = args.clips.split(",")
-    jobs = [(c, lv) for c in clips for lv in levels] if args.all_levels else \
-        [(c, levels[i % len(levels)]) for i, c in enumerate(clips)]
+    if args.suite is not None:
+        index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
+        jobs = [(None, e["name"]) for e in index if e["level"] in levels]
+    elif args.mocap_dir is None:
+        ap.error("give --mocap-dir (to render --clips) or --suite")
+    else:
+        jobs = [(c, lv) for c in clips for lv in levels] if args.all_levels else \
+            [(c, levels[i % len(levels)]) for i, c in enumerate(clips)]
     settings = RefineSettings()
     results, first = {}, None
     for clip, level in jobs:
-        spec = str(args.mocap_dir / f"{clip}.bvh")
-        seq_dir = scenes_dir / f"{clip}_{level}"
-        if not scene_is_current(seq_dir, spec, level, args.seconds, args.seed):
-            make_scene(spec, level, args.seconds, args.seed, seq_dir)
+        if clip is None:  # a suite's sequence (level holds its name)
+            seq_dir = args.suite / level
+        else:
+            spec = str(args.mocap_dir / f"{clip}.bvh")
+            seq_dir = scenes_dir / f"{clip}_{level}"
+            if not scene_is_current(seq_dir, spec, level, args.seconds, args.seed):
+                make_scene(spec, level, args.seconds, args.seed, seq_dir)
         cached = args.out / "scenes_done" / f"{seq_dir.name}.json"  # a rerun skips the scenes done
         t0 = time.perf_counter()
         if cached.is_file():
