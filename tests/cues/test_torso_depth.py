@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.cues.torso_depth import log_p_torso_depth, measure_shirt_depth, row_runs
+from torchmocap.blobs.shirt_depth import measure_shirt_depth, row_runs
+from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.geometry.camera import StereoRig
 
 

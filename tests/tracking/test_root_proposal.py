@@ -9,7 +9,7 @@ import torch
 from torchmocap.blobs import BlobObservation
 from torchmocap.body import BodyModel
 from torchmocap.config import TrackConfig, replace_path
-from torchmocap.cues.torso_depth import ShirtDepth
+from torchmocap.blobs.shirt_depth import ShirtDepth
 from torchmocap.geometry.camera import StereoRig
 from torchmocap.imaging import ImageMaps
 from torchmocap.tracking.likelihood import torso_band_height_mm

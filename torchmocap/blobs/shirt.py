@@ -15,7 +15,9 @@ import cv2
 import numpy as np
 import torch
 
-__all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt", "measure_shirt"]
+from torchmocap.blobs.components import component_stats
+
+__all__ = ["ShirtAnchor", "attached_to_shirt", "find_shirt", "largest_component", "measure_shirt"]
 
 
 @dataclass(frozen=True)
@@ -38,15 +40,26 @@ class ShirtAnchor:
     """Left minus right image column of the torso (mean of top and bottom)."""
 
 
-def _torso_column(mask: np.ndarray, min_area: int):
-    """Largest component of a binary mask -> (centre column of its middle rows, top, bottom,
-    bounding-box width in pixels)."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+def largest_component(mask: np.ndarray, min_area_px: int) -> tuple[np.ndarray, int, np.ndarray] | None:
+    """``[H, W]`` uint8 mask -> ``(labels [H, W], k, stats [n, 5])`` of its 8-connected components
+    (``blobs.components.component_stats``) with ``k`` the largest one's label, or None when there
+    is none of at least ``min_area_px`` pixels."""
+    n, labels, stats, _ = component_stats(mask, connectivity=8)
     if n < 2:
         return None
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < min_area:
+    if stats[k, cv2.CC_STAT_AREA] < min_area_px:
         return None
+    return labels, k, stats
+
+
+def _torso_column(mask: np.ndarray, min_area: int):
+    """Largest component of a binary mask -> (centre column of its middle rows, top, bottom,
+    bounding-box width in pixels)."""
+    found = largest_component(mask, min_area)
+    if found is None:
+        return None
+    labels, k, stats = found
     top = stats[k, cv2.CC_STAT_TOP]
     bottom = top + stats[k, cv2.CC_STAT_HEIGHT] - 1
     lo, hi = top + (bottom - top) // 3, bottom  # below the shoulders: the torso, not the arms

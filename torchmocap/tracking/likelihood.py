@@ -17,10 +17,11 @@ import math
 import torch
 
 from torchmocap.blobs import BlobObservation
+from torchmocap.blobs.shirt_depth import ShirtDepth
 from torchmocap.body import BodyModel, EdgeGrid
 from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
                              log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
-from torchmocap.cues.torso_depth import ShirtDepth, log_p_torso_depth
+from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
 
@@ -32,7 +33,7 @@ FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
 
 def torso_band_height_mm(subject, band_mm: float) -> float:
     """Height (mm, along the torso axis from the pelvis) of the middle of the shirt band that
-    ``cues.torso_depth.measure_shirt_depth`` measures: from the hem (``shirt_hem_below_pelvis``
+    ``blobs.shirt_depth.measure_shirt_depth`` measures: from the hem (``shirt_hem_below_pelvis``
     below the pelvis) up ``band_mm``."""
     return -float(subject.shirt_hem_below_pelvis) + 0.5 * float(band_mm)
 

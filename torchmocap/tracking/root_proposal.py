@@ -3,7 +3,7 @@
 Condensation moves the root by Gaussian noise alone (15-20 mm a frame at 30 fps), so a person
 who walks 1 m away within 1.5 s leaves the cloud behind, and the edge cue alone can hardly pull
 it along in depth (at 3 m one pixel of disparity is ~240 mm). The shirt region says where the
-torso went in every frame (``cues.torso_depth.measure_shirt_depth``: the centre of the lower
+torso went in every frame (``blobs.shirt_depth.measure_shirt_depth``: the centre of the lower
 torso band, triangulated row by row). :class:`RootProposal` takes a random fraction of the
 particles and translates each (its root's x and z; the pose, the turn and the height stay the
 particle's own) so that its model torso point lands on the measured centre, plus Gaussian
@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 
 from torchmocap.body import BodyModel
-from torchmocap.cues.torso_depth import ShirtDepth
+from torchmocap.blobs.shirt_depth import ShirtDepth
 
 __all__ = ["RootProposal"]
 

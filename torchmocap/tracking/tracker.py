@@ -37,7 +37,7 @@ import torch
 from torchmocap.blobs import BlobObservation, ShirtAnchor
 from torchmocap.blobs.host_rig import HostRig
 from torchmocap.blobs.shirt import measure_shirt
-from torchmocap.cues.torso_depth import ShirtDepth, measure_shirt_depth
+from torchmocap.blobs.shirt_depth import ShirtDepth, measure_shirt_depth
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.filters import FilterConfig, ParticleFilter, StepResult, partitioned_step
 from torchmocap.geometry.camera import StereoRig
@@ -365,7 +365,7 @@ class Tracker:
         return out
 
     def measure_torso(self, maps: ImageMaps) -> ShirtDepth | None:
-        """The shirt region's lower-torso band as triangulated (``cues.torso_depth``), when the
+        """The shirt region's lower-torso band as triangulated (``blobs.shirt_depth``), when the
         torso depth cue or the root proposal uses it; else None."""
         cfg = self.config
         if not (cfg.cues.torso_depth or self.root_proposal is not None):
