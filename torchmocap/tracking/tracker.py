@@ -35,7 +35,6 @@ import numpy as np
 import torch
 
 from torchmocap.blobs import BlobObservation, ShirtAnchor
-from torchmocap.blobs.host_rig import HostRig
 from torchmocap.blobs.shirt import measure_shirt
 from torchmocap.blobs.shirt_depth import ShirtDepth, measure_shirt_depth
 from torchmocap.body import BodyModel, SubjectMeasurements
@@ -136,7 +135,6 @@ class Tracker:
                                            torso_band_height_mm(self.model.subject, config.cues.torso_band_mm),
                                            t.root_proposal_lateral_sigma_mm)
                               if t.root_proposal_fraction > 0 else None)
-        self.host_rig: HostRig | None = None  # the torso band's float64 NumPy geometry, made on first use
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
         self.reset()
@@ -370,9 +368,8 @@ class Tracker:
         cfg = self.config
         if not (cfg.cues.torso_depth or self.root_proposal is not None):
             return None
-        if self.host_rig is None:
-            self.host_rig = HostRig(self.rig)
-        return measure_shirt_depth(maps.shirt, self.rig, cfg.cues.torso_band_mm, host_rig=self.host_rig)
+        # the blob detector's float64 NumPy geometry of the rig serves the band too
+        return measure_shirt_depth(maps.shirt, self.rig, cfg.cues.torso_band_mm, host_rig=self.blob_search.detector.rig)
 
     def proposal(self, blobs: BlobObservation, torso: ShirtDepth | None):
         """The filter's ``propose`` of this frame: the root proposal (``torso``), then the hand
