@@ -45,6 +45,10 @@ blobs:
   max_hand_head_distance_mm: 1200.0
   max_prediction_distance_mm: 350.0
   row_edge_disparity: true
+  hands_at_arm_ends: true
+  arm_min_elongation: 3.0
+  hand_length_widths: 2.5
+  arm_shirt_gap_px: 3
   drop_border_blobs: true
 cues:
   likelihood: eq6+eq9

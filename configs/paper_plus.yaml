@@ -6,7 +6,7 @@
 #   (blob_search.skin_background), blobs kept only where they touch the shirt
 #   (blob_search.attached_to_shirt), searched near the estimate (blob_search.local_search),
 #   triangulated from their row ends (blobs.row_edge_disparity), border blobs dropped
-#   (blobs.drop_border_blobs);
+#   (blobs.drop_border_blobs), a bare arm's skin region cut down to its hand (blobs.hands_at_arm_ends);
 # - filter: 40% of the particles per arm moved onto the hand blobs by IK
 #   (tracker.hand_proposal_fraction), 10% of the roots moved onto the shirt region's
 #   triangulated torso band, so the cloud follows a walk (tracker.root_proposal_fraction), an upright prior on the torso (tracker.upright_sigma_rad),
@@ -55,6 +55,10 @@ blobs:
   max_hand_head_distance_mm: 1200.0
   max_prediction_distance_mm: 350.0
   row_edge_disparity: true
+  hands_at_arm_ends: true
+  arm_min_elongation: 3.0
+  hand_length_widths: 2.5
+  arm_shirt_gap_px: 3
   drop_border_blobs: true
 cues:
   likelihood: eq6+eq9

@@ -16,6 +16,7 @@ def test_default_preset_equals_defaults():
     ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("compute", "compile"): True}),
     ("paper_exact.yaml", {  # the paper as published: every addition of ours off
         ("imaging", "skin_opening_px"): 1, ("blobs", "row_edge_disparity"): False, ("blobs", "drop_border_blobs"): False,
+        ("blobs", "hands_at_arm_ends"): False,
         ("filter", "estimate"): "weighted_mean", ("tracker", "init_frames"): 0, ("tracker", "init_anchor"): "view",
         ("tracker", "init_needs_person"): False,
         ("tracker", "lost_confidence"): 0.0, ("tracker", "hand_proposal_fraction"): 0.0,

@@ -61,6 +61,22 @@ class BlobConfig:
     touches the blob in one image only) from the centroid of the smaller of the two; False: the
     two centroids, as the paper.
     """
+    hands_at_arm_ends: bool = True
+    """A skin region shaped like a bare arm (principal axes' ratio at least ``arm_min_elongation``)
+    that touches the shirt is cut down to its end away from the shirt, its last
+    ``hand_length_widths`` strip widths: the hand (``blobs.arm_ends``); the cut part counts as body
+    when a blob's attachment to the shirt is checked. A short-sleeved shirt leaves the forearm
+    bare: without the cut the arm's region is dropped as too elongated, or its centroid (the
+    elbow) is taken for the hand. The paper's subjects wear long sleeves: no such step."""
+    arm_min_elongation: float = 3.0
+    """See ``hands_at_arm_ends`` (a hand alone is about 2:1; forearm and hand 4:1 and more)."""
+    hand_length_widths: float = 2.5
+    """See ``hands_at_arm_ends``: the hand's length in widths of the arm's strip (a hand is about
+    190 mm long, a forearm 60-80 mm wide)."""
+    arm_shirt_gap_px: int = 3
+    """See ``hands_at_arm_ends``: a skin region touches the shirt when it comes within this many
+    pixels of it (the blended rim between skin and shirt is in neither mask: 2-3 px at 320 x 240;
+    scale with the image size)."""
     drop_border_blobs: bool = True
     """A skin region touching the image border is dropped (both the global and the local
     search): the part outside the image moves its centroid and row ends, hence the triangulated
@@ -90,5 +106,11 @@ class BlobConfig:
             raise ValueError(f"head_min_area_fraction: must be in [0, 1], got {self.head_min_area_fraction!r}")
         if not self.max_hand_head_distance_mm > 0:
             raise ValueError(f"max_hand_head_distance_mm: must be > 0, got {self.max_hand_head_distance_mm!r}")
+        if not self.arm_min_elongation > 1.0:
+            raise ValueError(f"arm_min_elongation: must be > 1, got {self.arm_min_elongation!r}")
+        if not self.hand_length_widths > 0:
+            raise ValueError(f"hand_length_widths: must be > 0, got {self.hand_length_widths!r}")
+        if not (isinstance(self.arm_shirt_gap_px, int) and self.arm_shirt_gap_px >= 0):
+            raise ValueError(f"arm_shirt_gap_px: must be a whole number >= 0, got {self.arm_shirt_gap_px!r}")
         if not self.max_prediction_distance_mm > 0:
             raise ValueError(f"max_prediction_distance_mm: must be > 0, got {self.max_prediction_distance_mm!r}")

@@ -11,11 +11,13 @@ global search as a fallback for the rows missed there, and the face just above t
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
 from torchmocap.blobs import (BlobDetector, BlobObservation, ShirtAnchor, SkinBackground, assign_nearest,
-                              attached_to_shirt, local_blobs, matched_blobs)
+                              attached_to_shirt, local_blobs, matched_blobs, split_bare_arms)
 from torchmocap.body import BodyModel
 from torchmocap.tracking.config import TrackConfig
 
@@ -73,9 +75,16 @@ class BlobSearch:
             settled: whether the cloud has settled (``blob_search.settle_frames`` frames since the
                 last (re-)initialisation).
         """
+        body = maps.shirt
+        b = self.config.blobs
+        if b.hands_at_arm_ends:  # bare arms cut down to their hands; the cut parts are body
+            hands, bare_arms = split_bare_arms(maps.skin, maps.shirt, b.arm_min_elongation, b.hand_length_widths,
+                                               b.arm_shirt_gap_px, b.min_area_px)
+            maps = replace(maps, skin=hands)
+            body = torch.maximum(maps.shirt, bare_arms)
         blobs = self.search(maps, shirt, last_estimate, last_blobs, settled)
         if self.settings.attached_to_shirt:
-            blobs = attached_to_shirt(blobs, maps.shirt, self.radii_mm, self.focal_px,
+            blobs = attached_to_shirt(blobs, body, self.radii_mm, self.focal_px,
                                       factor=self.settings.attached_radii)
         return blobs
 
