@@ -105,3 +105,26 @@ def test_evaluate_records_a_person_free_sequence_and_goes_on(tmp_path_factory, t
     assert bad["error"].startswith("no shirt colour shows a person") and bad["metrics"]["frames_with_estimate"] == 0
     assert bad["frames"] == 30 and bad["metrics"]["mpjpe_mm"] is None  # NaN in the JSON: no estimate at all
     assert ok["error"] is None and ok["metrics"]["frames_with_estimate"] > 0
+
+def test_debug_maps_show_the_colours_the_tracker_learned(tmp_path_factory, tmp_path):
+    """``--debug-maps`` saves the maps the tracker computed: with a configured shirt colour that
+    is not the person's (red; the scene's shirt is blue), the tracker learns blue from the images,
+    and the saved shirt map shows the shirt that the configured colour does not."""
+    import cv2
+
+    from torchmocap.imaging import ImageLine
+    from torchmocap.sources import DebugMaps, open_sequence
+
+    seq_dir = tiny_scene(tmp_path_factory, "wave")
+    cfg = replace_path(replace_path(TrackConfig(), "imaging.shirt_hsi", (330.0, 20.0, 0.35, 1.0, 0.08, 0.95)),
+                       "filter.particles", 64)
+    source = DebugMaps(open_sequence(seq_dir), tmp_path / "maps", every=2, imaging=cfg.imaging)
+    track_sequence(source, tmp_path / "out", cfg, max_frames=4, quiet=True, log=lambda *a: None)
+    names = sorted(p.name for p in (tmp_path / "maps").iterdir())
+    assert names == [f"{i:06d}_{m}.png" for i in (0, 2) for m in ("gradient", "shirt", "skin")]
+    saved = cv2.imread(str(tmp_path / "maps" / "000002_shirt.png"), cv2.IMREAD_GRAYSCALE) > 127
+    frame = next(iter(open_sequence(seq_dir).frames(2, 3)))
+    configured = ImageLine(cfg.imaging, backend="opencv")([frame.left, frame.right]).shirt
+    assert int(configured.sum()) == 0  # the configured red finds nothing
+    W = frame.left.shape[1]
+    assert saved[:, :W].sum() > 200 and saved[:, W + 2:].sum() > 200

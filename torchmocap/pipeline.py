@@ -25,7 +25,7 @@ from torchmocap.metrics import summarise
 from torchmocap.outputs import RunWriter
 from torchmocap.outputs.manifest import inputs_manifest, run_manifest, utc_now
 from torchmocap.outputs.run_folder import prepare_output_folder
-from torchmocap.sources import ReadAhead, SequenceError, open_sequence
+from torchmocap.sources import DebugMaps, ReadAhead, SequenceError, open_sequence
 from torchmocap.tracking import Tracker
 from torchmocap.tracking.memory import check_particles_fit
 from torchmocap.viz import OverlayWriter
@@ -106,6 +106,9 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
     except BaseException:
         seq.close()
         raise
+    debug_maps = _delegate_of(seq, DebugMaps)  # --debug-maps: the maps the tracker computed
+    if debug_maps is not None:
+        debug_maps.follow_tracker()
     overlay_writer = OverlayWriter(out / "overlay.mp4", seq.fps) if overlay else None
     truth = seq.truth_joints_mm
     estimates = np.full((n, tracker.model.K, 3), np.nan)
@@ -125,6 +128,8 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
                         summary["interrupted"] = True
                         break
                     result = tracker.step(frame.left, frame.right, frame.index, frame.time_s)
+                    if debug_maps is not None:
+                        debug_maps.tracked(frame.index, tracker.last_maps)
                     if refiner is not None:
                         result = refiner(tracker, frame.left, frame.right, result)
                     if (color_note := tracker.take_color_note()) is not None:
@@ -192,6 +197,17 @@ def track_sequence(seq_path, out_dir, cfg, overlay: bool = False, max_frames: in
             overlay_writer.close()
         seq.close()
     return summary
+
+
+def _delegate_of(source, kind):
+    """The first wrapper of type ``kind`` in a chain of sources (``.source`` links), or None."""
+    seen = 0
+    while source is not None and seen < 16:
+        if isinstance(source, kind):
+            return source
+        source = source.__dict__.get("source") if hasattr(source, "__dict__") else None
+        seen += 1
+    return None
 
 
 def report_summary(summary: dict, out: Path, log: Callable = print) -> None:

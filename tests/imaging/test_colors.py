@@ -115,3 +115,33 @@ def test_shirt_candidates_rank_the_regions_and_learn_skin_beside_each(scene):
     assert learn_colors(rgb).shirt_hsi[:2] in hues  # the colours tool's choice is among them
     with pytest.raises(ColorError):
         shirt_candidates(np.full((120, 160, 3), 128, np.uint8))  # grey: no saturated colour
+
+
+def test_a_shirt_interval_ignores_the_tail_of_a_neighbouring_colour():
+    """A red shirt's sample region that has grown into the bare arms (skin, 15 degrees of hue
+    away) brings a 5 % tail of skin hue; the interval stays within 3.5 robust deviations of the
+    shirt's hue (plus the margin) and leaves the skin out."""
+    rng = np.random.default_rng(0)
+    shirt = np.column_stack((rng.normal(7.0, 0.3, 950) % 360, rng.uniform(0.3, 0.55, 950), rng.uniform(0.1, 0.5, 950)))
+    arms = np.column_stack((rng.normal(22.0, 0.5, 50), rng.uniform(0.3, 0.35, 50), rng.uniform(0.3, 0.45, 50)))
+    h_min, h_max = interval_from_samples(np.concatenate((shirt, arms)))[:2]
+    dev = 3.5 * 1.4826 * np.median(np.abs(shirt[:, 0] - np.median(shirt[:, 0])))  # the shirt's own spread
+    assert h_max < 22.0 - 3 * 0.5 and h_max <= 7.0 + dev + 8.0 + 0.5
+    signed_min = (h_min + 180.0) % 360.0 - 180.0  # the interval wraps through 0
+    assert 7.0 - dev - 8.0 - 0.5 <= signed_min <= np.percentile(shirt[:, 0], 1.0) - 8.0 + 0.1  # covers the shirt
+
+
+def test_skin_is_learned_from_bare_arms_when_no_face_is_seen():
+    """Seen from behind in a short-sleeved shirt, a person's only skin is the two bare arms (long
+    strips beside the shirt): the skin is learned from them (before, only compact regions, a
+    face or hands, were taken)."""
+    img = np.full((240, 320, 3), 170, np.uint8)
+    img[90:200, 130:190] = (40, 60, 190)  # blue shirt
+    img[60:90, 148:172] = (60, 45, 35)  # hair, no face
+    skin = (200, 150, 120)
+    img[110:185, 121:129] = skin  # bare arms beside the shirt, 1 px rim
+    img[110:185, 191:199] = skin
+    colours = learn_colors(img)
+    lo, hi = colours.skin_hsi[0], colours.skin_hsi[1]
+    hue = float(colorsys.rgb_to_hsv(*(c / 255.0 for c in skin))[0] * 360.0)
+    assert (lo <= hue <= hi) if lo <= hi else (hue >= lo or hue <= hi)

@@ -259,3 +259,32 @@ def test_only_a_region_at_a_person_distance_behind_the_cameras_says_swapped():
     assert not looks_swapped(anchor(-2.7), t)  # 15.9 m behind: beyond any person distance
     assert -f_px * baseline_mm / -2.7 > far and near < f_px * baseline_mm / 17.0 < far
     assert not looks_swapped(None, t)
+
+
+@pytest.mark.parametrize("face_u_right, problem", [(143.0, None), (141.5, None), (150.0, "not at the shirt's depth"),
+                                                   (163.0, "not at the shirt's depth")])
+def test_a_face_blob_must_lie_at_the_shirts_depth(face_u_right, problem):
+    """A person's face is within ~0.2 m of the chest, under 1 px of disparity at 2.5 m on the
+    paper's rig; a skin-coloured patch matched to a wrong partner (here 20 px off: behind the
+    cameras) is no face above the shirt."""
+    from torchmocap.blobs import BlobObservation, ShirtAnchor
+    from torchmocap.body import SubjectMeasurements
+    from torchmocap.tracking.config import TrackerConfig
+    from torchmocap.tracking.evidence import person_problem
+
+    f_px, baseline_mm, depth_mm = 390.0, 110.0, 2500.0
+    disparity = f_px * baseline_mm / depth_mm  # 17.2 px
+    s = SubjectMeasurements()
+    top = torch.tensor([0.0, -250.0, depth_mm])
+    anchor = ShirtAnchor(top, torch.tensor([0.0, 230.0, depth_mm]), depth_mm, width_mm=420.0,
+                         disparity_px=disparity)
+    present = torch.tensor([True, False, False])
+    centroids = torch.zeros(3, 2, 2)
+    centroids[0, 0] = torch.tensor([160.0, 60.0])
+    centroids[0, 1] = torch.tensor([face_u_right, 60.0])
+    blobs = BlobObservation(torch.zeros(3, 3), present, centroids, torch.full((3, 2), 200.0))
+    got = person_problem(anchor, blobs, s, TrackerConfig())
+    if problem is None:
+        assert got is None, got
+    else:
+        assert got is not None and problem in got

@@ -39,9 +39,12 @@ def save_maps(maps, index: int, folder) -> list[Path]:
 class DebugMaps(Delegate):
     """Passes frames through and saves the image line's maps of every ``every``-th frame.
 
-    The maps (spread gradient of the shirt silhouette, shirt mask, skin mask; left | right)
-    are computed with the OpenCV backend of :class:`torchmocap.imaging.ImageLine` and the given
-    imaging settings (the tracker's), and written by :func:`save_maps` into ``folder``.
+    On its own, the maps (spread gradient of the shirt silhouette, shirt mask, skin mask;
+    left | right) are computed with the OpenCV backend of :class:`torchmocap.imaging.ImageLine`
+    and the given imaging settings, and written by :func:`save_maps` into ``folder``. Under a
+    tracker (``track_sequence`` calls :meth:`follow_tracker`) it computes nothing: the tracker
+    hands it the maps it computed itself (:meth:`tracked`), with the colours it learned from the
+    images rather than the configured ones.
 
     Args:
         source: any Sequence-like source.
@@ -58,9 +61,20 @@ class DebugMaps(Delegate):
         self.every = int(every)
         self.line = ImageLine(imaging or ImagingConfig(), backend="opencv")
         self.saved: list[Path] = []
+        self.following = False
+
+    def follow_tracker(self) -> None:
+        """From now on the maps come from :meth:`tracked`, not from this source's own line."""
+        self.following = True
+
+    def tracked(self, index: int, maps) -> None:
+        """Save ``maps`` (:class:`ImageMaps` the tracker computed for frame ``index``; None when it
+        computed none) if ``index`` is one to save."""
+        if maps is not None and index % self.every == 0:
+            self.saved += save_maps(maps, index, self.folder)
 
     def _iter_frames(self, start, stop, step):
         for frame in self.source.frames(start, stop, step):
-            if not frame.missing and frame.index % self.every == 0:
+            if not self.following and not frame.missing and frame.index % self.every == 0:
                 self.saved += save_maps(self.line([frame.left, frame.right]), frame.index, self.folder)
             yield frame

@@ -99,6 +99,11 @@ class TrackerConfig:
     person_depth_agreement: float = 0.35
     """... and the depths of its top and bottom may differ by at most this fraction of their
     mean (a mismatched pair of regions triangulates to inconsistent depths)."""
+    person_face_disparity_px: float = 3.0
+    """... and the face blob's disparity (left minus right image column, px) may differ from the
+    shirt region's by at most this (a face lies within ~0.2 m of the chest: under 1 px at 2.5 m
+    on the paper's rig; a skin-coloured patch matched to another one of the other image, or one
+    on the wall behind, does not). Scale with the image width."""
     swap_check_frames: int = 3
     """Before the first initialisation: after this many frames in a row whose shirt region
     triangulates behind the cameras (negative disparity), the run stops: left and right seem
@@ -164,7 +169,7 @@ class TrackerConfig:
         for key in ("reference_fps", "noise_scale", "init_amplification", "init_position_sigma_mm",
                     "init_yaw_sigma_rad", "init_lean_sigma_rad", "init_view_fraction", "adaptive_noise_max",
                     "shoulder_pair_sigma_rad", "confidence_blob_sigma_mm", "confidence_offset_px",
-                    "person_depth_agreement"):
+                    "person_depth_agreement", "person_face_disparity_px"):
             positive(f"tracker.{key}", getattr(self, key))
         for key in ("upright_sigma_rad", "hand_proposal_reach_margin_mm", "init_neck_fraction"):
             non_negative(f"tracker.{key}", getattr(self, key))

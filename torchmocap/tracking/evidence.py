@@ -79,11 +79,16 @@ def shirt_problem(anchor: ShirtAnchor | None, subject: SubjectMeasurements, t: T
 
 def person_problem(anchor: ShirtAnchor | None, blobs: BlobObservation, subject: SubjectMeasurements,
                    t: TrackerConfig) -> str | None:
-    """Why a frame does not show a person to start on (``shirt_problem``, or no face blob), or
-    None when it does."""
+    """Why a frame does not show a person to start on (``shirt_problem``, no face blob, or a face
+    blob not at the shirt's depth: ``TrackerConfig.person_face_disparity_px``), or None when it
+    does."""
     problem = shirt_problem(anchor, subject, t)
     if problem is not None:
         return f"shirt: {problem}"
     if not bool(blobs.present[0]):
         return "no face blob above the shirt"
+    face_disparity = float(blobs.centroids_px[0, 0, 0] - blobs.centroids_px[0, 1, 0])
+    if abs(face_disparity - anchor.disparity_px) > t.person_face_disparity_px:
+        return (f"the face blob's disparity ({face_disparity:.1f} px) is not the shirt's "
+                f"({anchor.disparity_px:.1f} px): not at the shirt's depth")
     return None

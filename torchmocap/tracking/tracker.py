@@ -121,6 +121,7 @@ class Tracker:
         self.swap_run = 0  # frames in a row whose shirt region triangulated behind the cameras
         self.started = False  # whether a person was ever found
         self.blob_search = BlobSearch(config, self.model, rig)
+        self.last_maps: ImageMaps | None = None  # the last step's image-line maps (None: it made none)
         self.likelihood = LikelihoodFactory(config, self.model, self.sampler, rig, self.device)
         self.initialiser = Initialiser(t, self.model, rig, config.filter.particles)
         sigma = self.model.noise_sigma * (t.reference_fps / self.fps) * t.noise_scale
@@ -325,13 +326,14 @@ class Tracker:
              time_s: float | None = None) -> FrameResult:
         """Track one stereo frame (uint8 RGB ``[H, W, 3]`` each; None marks a missing frame)."""
         time_s = index / self.fps if time_s is None else time_s
+        self.last_maps = None
         if left is None or right is None:  # a frame that could not be read
             return self.missing_result(index, time_s)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         if not self.learn_colors_once(left, right):
             return self.no_estimate(index, time_s, "searching", self.color_note)
-        maps = self.image_maps(np.stack((left, right)))  # [C, 1, H, W] each
+        maps = self.last_maps = self.image_maps(np.stack((left, right)))  # [C, 1, H, W] each
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
         blobs, shirt = self.perceive(maps)
