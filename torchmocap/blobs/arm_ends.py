@@ -37,13 +37,6 @@ def _side_by_side(masks: np.ndarray) -> np.ndarray:
     return np.concatenate(np.concatenate((masks, gap), axis=2), axis=1)[:, :-1]
 
 
-def _unstack(row: np.ndarray, C: int, W: int) -> np.ndarray:
-    """Inverse of :func:`_side_by_side`: ``[H, C * (W + 1) - 1]`` -> ``[C, H, W]``."""
-    H = row.shape[0]
-    padded = np.concatenate((row, np.zeros((H, 1), dtype=row.dtype)), axis=1)
-    return padded.reshape(H, C, W + 1)[:, :, :W].transpose(1, 0, 2)
-
-
 def _shirt_beyond(near_mask: np.ndarray, cx, cy, ax, ay, t_end, step_px: float, width) -> np.ndarray:
     """``[n]`` how many of three probes just beyond each component's end (``step_px`` past
     ``t_end`` along the axis ``(ax, ay)``, at -1/3, 0, +1/3 of its ``width`` across) fall on the
@@ -59,9 +52,9 @@ def _shirt_beyond(near_mask: np.ndarray, cx, cy, ax, ay, t_end, step_px: float, 
     return hit.sum(-1)
 
 
-def arm_components(skin: np.ndarray, shirt: np.ndarray, image_width: int, min_elongation: float,
-                   hand_length_widths: float, gap_px: int = 3, min_area_px: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """The pixels of a row of images (:func:`_side_by_side`) that are bare arm, not hand.
+def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: float, hand_length_widths: float,
+                   gap_px: int = 3, min_area_px: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels of a row of skin masks (:func:`_side_by_side`) that are bare arm, not hand.
 
     A component is arm-shaped when its principal axes' ratio (length over width of the strip of
     the same second moments) is at least ``min_elongation`` and some of its pixels lie within
@@ -74,23 +67,21 @@ def arm_components(skin: np.ndarray, shirt: np.ndarray, image_width: int, min_el
     of its pixels near the shirt).
 
     Args:
-        skin: ``[H, W']`` uint8 {0, 1} skin masks side by side.
-        shirt: ``[H, W']`` uint8 {0, 1} shirt masks of the same images.
-        image_width: ``W`` of one image (``W' = C * (W + 1) - 1``).
+        skin: ``[H, W']`` uint8 {0, 1} skin masks side by side (``W' = C * (W + 1) - 1``).
+        shirt_masks: ``[C, H, W]`` uint8 {0, 1} shirt masks of the same images (put side by side
+            only when some skin region is elongated).
         min_elongation: see above.
         hand_length_widths: the hand is the last this many strip widths of the arm.
         gap_px: the largest gap (px, Chebyshev) between a strip touching the shirt and the shirt;
             the anti-aliased rim between skin and shirt belongs to neither mask (2-3 px at 320 x 240).
         min_area_px: smaller components are left alone.
     Returns:
-        ``(arm [H, W'] bool, hand [H, W'] bool)``: the pixels cut away, and the hand pixels kept
-        of the arm-shaped components.
+        ``(v [K], u [K])`` int: the pixels to cut away (row, column of the row of images).
     """
-    arm = np.zeros(skin.shape, dtype=bool)
-    hand = np.zeros(skin.shape, dtype=bool)
+    none = (np.zeros(0, np.int64), np.zeros(0, np.int64))
     n, labels = cv2.connectedComponents(skin, connectivity=8, ltype=cv2.CV_32S)
     if n < 2:
-        return arm, hand
+        return none
     uv = cv2.findNonZero(skin).reshape(-1, 2)
     xs, ys = uv[:, 0], uv[:, 1]
     lab = labels[ys, xs]
@@ -106,13 +97,18 @@ def arm_components(skin: np.ndarray, shirt: np.ndarray, image_width: int, min_el
     # a strip of l x w whole pixels has variances (l^2 - 1) / 12 and (w^2 - 1) / 12
     length = np.sqrt(12.0 * (0.5 * (cxx + cyy) + half_gap) + 1.0)
     width = np.sqrt(12.0 * np.maximum(0.5 * (cxx + cyy) - half_gap, 0.0) + 1.0)
+    elongated = (length >= min_elongation * width) & (area >= min_area_px)
+    elongated[0] = False
+    if not elongated.any():  # the common case: compact faces and hands only
+        return none
+    image_width = shirt_masks.shape[2]
+    shirt = _side_by_side(shirt_masks)
     near_mask = cv2.dilate(shirt, np.ones((2 * gap_px + 1,) * 2, np.uint8))
     near_shirt = near_mask[ys, xs].astype(np.float64)
     touching = np.bincount(lab, weights=near_shirt, minlength=n)
-    shaped = (length >= min_elongation * width) & (touching > 0) & (area >= min_area_px)
-    shaped[0] = False
+    shaped = elongated & (touching > 0)
     if not shaped.any():
-        return arm, hand
+        return none
     theta = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
     ax, ay = np.cos(theta), np.sin(theta)
     t = dx * ax[lab] + dy * ay[lab]  # px along each component's major axis
@@ -140,10 +136,7 @@ def arm_components(skin: np.ndarray, shirt: np.ndarray, image_width: int, min_el
     reach = np.minimum(hand_length_widths * width, 0.5 * (t_max - t_min))  # never the whole strip
     in_hand = np.where(distal_at_max[lab], t >= (t_max - reach)[lab], t <= (t_min + reach)[lab])
     cut = shaped[lab] & ~in_hand
-    arm[ys[cut], xs[cut]] = True
-    kept = shaped[lab] & in_hand
-    hand[ys[kept], xs[kept]] = True
-    return arm, hand
+    return ys[cut].astype(np.int64), xs[cut].astype(np.int64)
 
 
 def split_bare_arms(skin: torch.Tensor, shirt: torch.Tensor, min_elongation: float = 3.0,
@@ -162,12 +155,15 @@ def split_bare_arms(skin: torch.Tensor, shirt: torch.Tensor, min_elongation: flo
     if skin.shape != shirt.shape or skin.dim() != 4 or skin.shape[1] != 1:
         raise ValueError(f"split_bare_arms: expected skin and shirt masks [C, 1, H, W] of one shape, got "
                          f"{tuple(skin.shape)} and {tuple(shirt.shape)}")
-    C, _, H, W = skin.shape
+    W = skin.shape[-1]
     skin_np = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
     shirt_np = (shirt[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
-    arm_row, _ = arm_components(_side_by_side(skin_np), _side_by_side(shirt_np), W, min_elongation,
-                                hand_length_widths, gap_px, min_area_px)
-    arm = _unstack(arm_row, C, W)
-    hands = torch.from_numpy((skin_np.astype(bool) & ~arm).astype(np.float32))[:, None]
-    bare = torch.from_numpy(arm.astype(np.float32))[:, None]
-    return hands.to(skin.device), bare.to(skin.device)
+    v, u = arm_components(_side_by_side(skin_np), shirt_np, min_elongation, hand_length_widths, gap_px, min_area_px)
+    hands = skin.to(torch.float32, copy=True)
+    bare = torch.zeros_like(hands)
+    if len(v):
+        index = (torch.from_numpy(u // (W + 1)).to(skin.device), torch.zeros_like(torch.from_numpy(v)).to(skin.device),
+                 torch.from_numpy(v).to(skin.device), torch.from_numpy(u % (W + 1)).to(skin.device))
+        hands[index] = 0.0
+        bare[index] = 1.0
+    return hands, bare
