@@ -58,6 +58,7 @@ blobs:
   hands_at_arm_ends: true
   arm_min_elongation: 3.0
   hand_length_widths: 2.5
+  arm_min_torso_lengths: 0.3
   arm_shirt_gap_px: 3
   drop_border_blobs: true
 cues:

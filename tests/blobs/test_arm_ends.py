@@ -122,3 +122,19 @@ def test_the_hands_of_a_short_sleeved_person_are_found_at_the_hands(tmp_path):
     assert float(with_cut[found].median()) < 100.0, with_cut
     near_without = torch.isfinite(without) & (without < 100.0)
     assert float(near_without.float().mean()) < 0.5 * float((with_cut < 100.0).float().mean()), (with_cut, without)
+
+
+def test_a_hand_seen_edge_on_out_of_a_long_sleeve_is_not_cut():
+    """As elongated as a bare arm (14 x 3 px), but under half as long as the shirt is tall (80 px):
+    a hand, kept whole (its centroid is the hand's)."""
+    skin, shirt, _, _ = _person()
+    skin[:] = 0
+    shirt[:] = 0
+    cv2.rectangle(shirt, (130, 80), (190, 160), 1, -1)
+    cv2.rectangle(shirt, (191, 100), (200, 150), 1, -1)  # a long sleeve hanging beside it
+    skin[152:166, 196:199] = 1  # the hand below the sleeve, edge-on
+    hands, arms = split_bare_arms(_as_pair(skin), _as_pair(shirt))
+    assert float(arms.sum()) == 0.0
+    skin[152:215, 196:199] = 1  # as long as a bare forearm and hand: cut
+    hands, arms = split_bare_arms(_as_pair(skin), _as_pair(shirt))
+    assert float(arms.sum()) > 0.0

@@ -119,13 +119,13 @@ def test_shirt_candidates_rank_the_regions_and_learn_skin_beside_each(scene):
 
 def test_a_shirt_interval_ignores_the_tail_of_a_neighbouring_colour():
     """A red shirt's sample region that has grown into the bare arms (skin, 15 degrees of hue
-    away) brings a 5 % tail of skin hue; the interval stays within 3.5 robust deviations of the
-    shirt's hue (plus the margin) and leaves the skin out."""
+    away) brings a 5 % tail of skin hue; the interval stays within 3.5 robust deviations (at least
+    4 degrees) of the shirt's hue, plus the margin, and leaves the skin out."""
     rng = np.random.default_rng(0)
     shirt = np.column_stack((rng.normal(7.0, 0.3, 950) % 360, rng.uniform(0.3, 0.55, 950), rng.uniform(0.1, 0.5, 950)))
     arms = np.column_stack((rng.normal(22.0, 0.5, 50), rng.uniform(0.3, 0.35, 50), rng.uniform(0.3, 0.45, 50)))
     h_min, h_max = interval_from_samples(np.concatenate((shirt, arms)))[:2]
-    dev = 3.5 * 1.4826 * np.median(np.abs(shirt[:, 0] - np.median(shirt[:, 0])))  # the shirt's own spread
+    dev = max(3.5 * 1.4826 * np.median(np.abs(shirt[:, 0] - np.median(shirt[:, 0]))), 4.0)  # its own spread, >= 4 deg
     assert h_max < 22.0 - 3 * 0.5 and h_max <= 7.0 + dev + 8.0 + 0.5
     signed_min = (h_min + 180.0) % 360.0 - 180.0  # the interval wraps through 0
     assert 7.0 - dev - 8.0 - 0.5 <= signed_min <= np.percentile(shirt[:, 0], 1.0) - 8.0 + 0.1  # covers the shirt

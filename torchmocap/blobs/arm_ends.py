@@ -26,6 +26,8 @@ import cv2
 import numpy as np
 import torch
 
+from torchmocap.blobs.components import component_stats
+
 __all__ = ["split_bare_arms", "arm_components"]
 
 
@@ -52,13 +54,29 @@ def _shirt_beyond(near_mask: np.ndarray, cx, cy, ax, ay, t_end, step_px: float, 
     return hit.sum(-1)
 
 
+def _shirt_heights(shirt_row: np.ndarray, C: int, image_width: int) -> np.ndarray:
+    """``[C]`` the height (px) of each image's largest shirt component (inf where an image has none)."""
+    n, _, stats, _ = component_stats(shirt_row, 8)
+    heights = np.full(C, np.inf)
+    if n < 2:
+        return heights
+    area, height = stats[1:, cv2.CC_STAT_AREA], stats[1:, cv2.CC_STAT_HEIGHT]
+    camera = stats[1:, cv2.CC_STAT_LEFT] // (image_width + 1)
+    order = np.lexsort((-area, camera))  # by camera, the largest first
+    cams, first = np.unique(camera[order], return_index=True)
+    heights[cams] = height[order[first]]
+    return heights
+
+
 def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: float, hand_length_widths: float,
-                   gap_px: int = 3, min_area_px: int = 20) -> tuple[np.ndarray, np.ndarray]:
+                   gap_px: int = 3, min_area_px: int = 20, min_torso_lengths: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """The pixels of a row of skin masks (:func:`_side_by_side`) that are bare arm, not hand.
 
     A component is arm-shaped when its principal axes' ratio (length over width of the strip of
-    the same second moments) is at least ``min_elongation`` and some of its pixels lie within
-    ``gap_px`` of the shirt. Of its two extreme points along the major axis the hand's is the one
+    the same second moments) is at least ``min_elongation``, its length at least
+    ``min_torso_lengths`` times the height of its image's shirt region (its largest component: a
+    forearm and hand is about one torso long; a hand out of a long sleeve, seen edge-on, is as
+    elongated but under half as long) and some of its pixels lie within ``gap_px`` of the shirt. Of its two extreme points along the major axis the hand's is the one
     whose continuation is not shirt: the sleeve continues a bare arm beyond its proximal end (three
     probes 2 px beyond each end, across the strip, on the shirt within ``gap_px``). Where both ends
     or neither have shirt beyond them (a hand over the torso), the hand's end is the one farther
@@ -75,6 +93,7 @@ def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: fl
         gap_px: the largest gap (px, Chebyshev) between a strip touching the shirt and the shirt;
             the anti-aliased rim between skin and shirt belongs to neither mask (2-3 px at 320 x 240).
         min_area_px: smaller components are left alone.
+        min_torso_lengths: see above.
     Returns:
         ``(v [K], u [K])`` int: the pixels to cut away (row, column of the row of images).
     """
@@ -103,10 +122,12 @@ def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: fl
         return none
     image_width = shirt_masks.shape[2]
     shirt = _side_by_side(shirt_masks)
+    image_of = np.minimum(cx // (image_width + 1), shirt_masks.shape[0] - 1).astype(int)  # [n] each component's
+    torso_px = _shirt_heights(shirt, shirt_masks.shape[0], image_width)[image_of]
     near_mask = cv2.dilate(shirt, np.ones((2 * gap_px + 1,) * 2, np.uint8))
     near_shirt = near_mask[ys, xs].astype(np.float64)
     touching = np.bincount(lab, weights=near_shirt, minlength=n)
-    shaped = elongated & (touching > 0)
+    shaped = elongated & (touching > 0) & (length >= min_torso_lengths * torso_px)
     if not shaped.any():
         return none
     theta = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
@@ -126,7 +147,7 @@ def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: fl
     count = np.maximum(np.bincount(camera, minlength=C), 1)
     centre = np.stack((np.bincount(camera, weights=shirt_uv[:, 0], minlength=C),
                        np.bincount(camera, weights=shirt_uv[:, 1], minlength=C)), axis=-1) / count[:, None]
-    centre = centre[np.minimum(cx // (image_width + 1), C - 1).astype(int)]  # [n, 2]
+    centre = centre[image_of]  # [n, 2]
     far = [np.hypot(cx + tt * ax - centre[:, 0], cy + tt * ay - centre[:, 1]) + np.abs(tt - t_attach)
            for tt in (t_min, t_max)]  # the two ends' distances from the shirt
     # the sleeve continues the arm: just beyond its proximal end lies shirt, beyond the hand not
@@ -140,14 +161,15 @@ def arm_components(skin: np.ndarray, shirt_masks: np.ndarray, min_elongation: fl
 
 
 def split_bare_arms(skin: torch.Tensor, shirt: torch.Tensor, min_elongation: float = 3.0,
-                    hand_length_widths: float = 2.5, gap_px: int = 3,
-                    min_area_px: int = 20) -> tuple[torch.Tensor, torch.Tensor]:
+                    hand_length_widths: float = 2.5, gap_px: int = 3, min_area_px: int = 20,
+                    min_torso_lengths: float = 0.3) -> tuple[torch.Tensor, torch.Tensor]:
     """The skin masks with each bare arm cut down to its hand (module docstring).
 
     Args:
         skin: ``[C, 1, H, W]`` skin masks in {0, 1} (any float dtype or bool).
         shirt: ``[C, 1, H, W]`` shirt masks in {0, 1}.
-        min_elongation, hand_length_widths, gap_px, min_area_px: see :func:`arm_components`.
+        min_elongation, hand_length_widths, gap_px, min_area_px, min_torso_lengths: see
+            :func:`arm_components`.
     Returns:
         ``(hands [C, 1, H, W], bare_arms [C, 1, H, W])``, both float32 {0, 1} on ``skin``'s device:
         the skin without the arms' cut parts, and those parts.
@@ -158,7 +180,8 @@ def split_bare_arms(skin: torch.Tensor, shirt: torch.Tensor, min_elongation: flo
     W = skin.shape[-1]
     skin_np = (skin[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
     shirt_np = (shirt[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
-    v, u = arm_components(_side_by_side(skin_np), shirt_np, min_elongation, hand_length_widths, gap_px, min_area_px)
+    v, u = arm_components(_side_by_side(skin_np), shirt_np, min_elongation, hand_length_widths, gap_px, min_area_px,
+                          min_torso_lengths)
     hands = skin.to(torch.float32, copy=True)
     bare = torch.zeros_like(hands)
     if len(v):

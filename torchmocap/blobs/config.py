@@ -73,6 +73,11 @@ class BlobConfig:
     hand_length_widths: float = 2.5
     """See ``hands_at_arm_ends``: the hand's length in widths of the arm's strip (a hand is about
     190 mm long, a forearm 60-80 mm wide)."""
+    arm_min_torso_lengths: float = 0.3
+    """See ``hands_at_arm_ends``: an arm-shaped region is cut only when it is at least this many
+    times as long as its image's shirt region is tall (a forearm and hand is about one torso long,
+    0.45-0.55 of a loose shirt's region in a frame it leaves at the bottom; a hand out of a long
+    sleeve seen edge-on is as elongated, but 0.15-0.25 of the shirt's height)."""
     arm_shirt_gap_px: int = 3
     """See ``hands_at_arm_ends``: a skin region touches the shirt when it comes within this many
     pixels of it (the blended rim between skin and shirt is in neither mask: 2-3 px at 320 x 240;
@@ -110,6 +115,8 @@ class BlobConfig:
             raise ValueError(f"arm_min_elongation: must be > 1, got {self.arm_min_elongation!r}")
         if not self.hand_length_widths > 0:
             raise ValueError(f"hand_length_widths: must be > 0, got {self.hand_length_widths!r}")
+        if not self.arm_min_torso_lengths >= 0:
+            raise ValueError(f"arm_min_torso_lengths: must be >= 0, got {self.arm_min_torso_lengths!r}")
         if not (isinstance(self.arm_shirt_gap_px, int) and self.arm_shirt_gap_px >= 0):
             raise ValueError(f"arm_shirt_gap_px: must be a whole number >= 0, got {self.arm_shirt_gap_px!r}")
         if not self.max_prediction_distance_mm > 0:

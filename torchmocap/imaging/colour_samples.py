@@ -66,11 +66,12 @@ def interval_from_samples(samples: np.ndarray, percentiles=(1.0, 99.0), hue_marg
     lo, hi = percentiles
     centre = _circular_mean_deg(samples[:, 0])
     dh = _hue_distance(samples[:, 0], centre)
-    # hue: the percentiles, but no farther than 3.5 robust deviations from the median: a sample
+    # hue: the percentiles, but no farther than 3.5 robust deviations (at least 4 degrees) from
+    # the median: a sample
     # region that has grown into a neighbouring colour (a red shirt into the bare arms, 15 degrees
     # away) brings a tail of that colour, which would otherwise take the interval with it
     h_med = float(np.median(dh))
-    h_dev = 3.5 * 1.4826 * float(np.median(np.abs(dh - h_med)))
+    h_dev = max(3.5 * 1.4826 * float(np.median(np.abs(dh - h_med))), 4.0)  # shading moves a hue a few degrees
     h_lo = max(float(np.percentile(dh, lo)), h_med - h_dev) - hue_margin
     h_hi = min(float(np.percentile(dh, hi)), h_med + h_dev) + hue_margin
     if h_hi - h_lo >= 360.0:

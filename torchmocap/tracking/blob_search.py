@@ -79,7 +79,7 @@ class BlobSearch:
         b = self.config.blobs
         if b.hands_at_arm_ends:  # bare arms cut down to their hands; the cut parts are body
             hands, bare_arms = split_bare_arms(maps.skin, maps.shirt, b.arm_min_elongation, b.hand_length_widths,
-                                               b.arm_shirt_gap_px, b.min_area_px)
+                                               b.arm_shirt_gap_px, b.min_area_px, b.arm_min_torso_lengths)
             maps = replace(maps, skin=hands)
             body = torch.maximum(maps.shirt, bare_arms)
         blobs = self.search(maps, shirt, last_estimate, last_blobs, settled)
