@@ -4,6 +4,14 @@ scenes of CMU clips the tracker was not tuned on.
 
     python scripts/refine_study.py --mocap-dir DIR --out OUT [--clips cmu_002_01,...] [--levels clean,cluttered]
     python scripts/refine_study.py --suite REPORT_SPLIT --levels clean --out OUT
+    python scripts/refine_study.py --suite SUITE --sequences A,B --frame-timing --out OUT
+
+``--frame-timing``: per-frame refinement only, its cost and gain. Each sequence is tracked once at
+N = 1000 and every frame's estimate refined twice in the same loop, on the exact cost
+(``refine.linearise: false``) and on the linearised geometry (the default), each timed alone
+(CPU time of the calling thread and wall time, the refinement only: not the tracking, not the
+image line the refiner runs again); prints and writes ``OUT/frame_timing.md`` (MPJPE filter /
+exact / linearised, the medians of ms / frame).
 
 Each clip is rendered (``torchmocap.synth.scene.make_scene``, 320 x 240, ``--seconds``, seed
 ``--seed``) at the levels in turn (clip i at level i mod len(levels), or every level with
@@ -96,6 +104,65 @@ def study_scene(seq_dir: Path, settings: RefineSettings) -> tuple[dict, dict]:
     return out, curves
 
 
+def frame_timing(seq_dir: Path, settings: RefineSettings, particles: int = 1000) -> dict:
+    """One tracking pass; each frame's estimate refined by the exact and the linearised per-frame
+    refinement, timed side by side (module docstring): MPJPE and median ms / frame of each."""
+    import dataclasses
+
+    from torchmocap.refine import FrameCost, refine_poses
+    from torchmocap.refine.frame import candidate_poses
+
+    seq = open_sequence(seq_dir)
+    cfg = replace_path(replace_path(TrackConfig(), "filter.particles", particles), "compute.device", "cpu")
+    tracker = Tracker(cfg, seq.rig, seq.subject, fps=seq.fps)
+    variants = {"exact": dataclasses.replace(settings, linearise=False),
+                "linearised": dataclasses.replace(settings, linearise=True)}
+    costs = {k: FrameCost(tracker.likelihood, tracker.model, v) for k, v in variants.items()}
+    n, D = seq.num_frames, tracker.model.D
+    q = {k: torch.full((n, D), float("nan")) for k in ("filter", *costs)}
+    cpu_ms = {k: [] for k in costs}
+    wall_ms = {k: [] for k in costs}
+    for frame in seq.frames(0, n):
+        result = tracker.step(frame.left, frame.right, frame.index, frame.time_s)
+        q["filter"][frame.index] = result.q
+        if frame.missing or not result.has_estimate:
+            continue
+        maps = tracker.image_maps(np.stack((frame.left, frame.right)))
+        evidence = FrameEvidence.single(maps, result.blobs, tracker.device)
+        estimate = result.q.to(tracker.device)
+        st = tracker.state
+        for name, cost in costs.items():
+            t0, c0 = time.perf_counter(), time.thread_time()
+            q0 = candidate_poses(estimate, st.q, st.log_w, cost.settings.candidates)[None]
+            refined, _ = refine_poses(cost, q0, evidence, estimate[None])
+            q[name][frame.index] = refined[0].detach().cpu()  # the host read: inside the timing
+            cpu_ms[name].append((time.thread_time() - c0) * 1e3)
+            wall_ms[name].append((time.perf_counter() - t0) * 1e3)
+    truth = seq.truth_joints_mm
+    out = {k: measures(tracker, v, truth) for k, v in q.items()}
+    for name in costs:
+        out[name].update(cpu_ms=float(np.median(cpu_ms[name])), wall_ms=float(np.median(wall_ms[name])),
+                         frames=len(cpu_ms[name]))
+    seq.close()
+    return out
+
+
+def frame_timing_table(results: dict, threads: int) -> str:
+    rows = [f"| sequence | MPJPE mm: filter / exact / linearised | ms / frame exact: CPU (wall) | "
+            f"ms / frame linearised: CPU (wall) | CPU ratio |", "|---|---:|---:|---:|---:|"]
+    for name, r in results.items():
+        ex, li = r["exact"], r["linearised"]
+        rows.append(f"| {name} | {r['filter']['mpjpe_mm']:.1f} / {ex['mpjpe_mm']:.1f} / {li['mpjpe_mm']:.1f} | "
+                    f"{ex['cpu_ms']:.1f} ({ex['wall_ms']:.1f}) | {li['cpu_ms']:.2f} ({li['wall_ms']:.2f}) | "
+                    f"{ex['cpu_ms'] / li['cpu_ms']:.1f} |")
+    mean = lambda k, m: float(np.mean([r[k][m] for r in results.values()]))  # noqa: E731
+    rows.append(f"| mean | {mean('filter', 'mpjpe_mm'):.1f} / {mean('exact', 'mpjpe_mm'):.1f} / "
+                f"{mean('linearised', 'mpjpe_mm'):.1f} | {mean('exact', 'cpu_ms'):.1f} ({mean('exact', 'wall_ms'):.1f}) | "
+                f"{mean('linearised', 'cpu_ms'):.2f} ({mean('linearised', 'wall_ms'):.2f}) | "
+                f"{mean('exact', 'cpu_ms') / mean('linearised', 'cpu_ms'):.1f} |")
+    return "\n".join(rows) + f"\n\nN = 1000, {threads} intra-op threads; medians over each sequence's frames with an estimate.\n"
+
+
 def table(results: dict) -> str:
     rows = ["| method | MPJPE mm | PCK@100 % | jitter excess mm | ms / frame (refinement alone) |",
             "|---|---:|---:|---:|---:|"]
@@ -149,9 +216,28 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", type=Path, default=None, help="where scenes are rendered (default OUT/scenes)")
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--frame-timing", action="store_true",
+                    help="per-frame refinement only: exact against linearised, cost and gain (module docstring)")
+    ap.add_argument("--sequences", default=None, help="with --suite: only these comma-separated sequence names")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.frame_timing:
+        if args.suite is None:
+            ap.error("--frame-timing needs --suite")
+        index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
+        names = args.sequences.split(",") if args.sequences else [e["name"] for e in index if e["level"] in
+                                                                    args.levels.split(",")]
+        results = {}
+        for name in names:
+            t0 = time.perf_counter()
+            results[name] = frame_timing(args.suite / name, RefineSettings())
+            print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
+        text = frame_timing_table(results, args.threads)
+        (args.out / "frame_timing.md").write_text(text)
+        (args.out / "frame_timing.json").write_text(json.dumps(results, indent=1))
+        print(text)
+        return 0
     scenes_dir = args.scenes or args.out / "scenes"
     levels = args.levels.split(",")
     clips = args.clips.split(",")

@@ -144,12 +144,17 @@ def test_refinement_runs_on_one_cpu_thread_and_restores_the_count(scene):
             seen.append(torch.get_num_threads())
             return super().__call__(q, ev, prior)
 
-    spy = Spy(tracker.likelihood, tracker.model, RefineSettings())
+    spy = Spy(tracker.likelihood, tracker.model, RefineSettings(linearise=False))
+    linear = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    knots = linear.grid.knots
+    linear.grid.knots = lambda q: (seen.append(("knots", torch.get_num_threads())), knots(q))[1]
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
         frame.refine_poses(spy, truth[:, None], evidence, truth, steps=2)
         assert seen == [1, 1, 1]
+        frame.refine_poses(linear, truth[:, None], evidence, truth, steps=2)  # the linearised path
+        assert seen[3:] == [("knots", 1)]
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
@@ -174,3 +179,97 @@ def test_refine_settings_come_from_the_configuration(scene, tmp_path):
     bad.write_text("refine:\n  candidates: 0\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml.*refine\.candidates"):
         load_config(bad)
+
+
+def _double_setup(scene, frames, pair_limit_rad=0.0):
+    """``_setup`` in float64, optionally with the shoulder-pair prior on."""
+    tracker, evidence, truth = _setup(scene, frames=frames)
+    if pair_limit_rad:
+        tracker.likelihood.config = replace_path(tracker.likelihood.config, "tracker.shoulder_pair_limit_rad",
+                                                 pair_limit_rad)
+    tracker.model.double()
+    tracker.sampler.double()
+    return tracker, evidence.to(torch.float64), truth.double()
+
+
+@pytest.mark.parametrize("pair_limit_rad", [0.0, -0.5])
+def test_linearised_cost_is_the_exact_cost_at_the_start_float64(scene, pair_limit_rad):
+    """At z = 0 the linearised cost is ``FrameCost`` (each frame's rows on their own maps, the
+    priors, the limits and, with a pair limit below every pose's, the shoulder-pair prior), and
+    nearby it stays within the linearisation's second-order error of the exact cost."""
+    from torchmocap.refine.linear import LinearisedCost
+
+    tracker, evidence, truth = _double_setup(scene, (8, 16), pair_limit_rad)
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    gen = torch.Generator().manual_seed(13)
+    q0 = torch.stack([truth + _perturbation(17, gen, s, 300 * s).double() for s in (0.02, 0.1)], 1)  # [2, 2, D]
+    prior = truth + 0.03
+    lin = LinearisedCost(cost, q0, evidence, prior)
+    exact = cost(q0, evidence, prior)
+    assert pair_limit_rad == 0.0 or float(-tracker.likelihood.log_prior(q0.view(-1, 17)).min()) > 0.1
+    torch.testing.assert_close(lin.value(torch.zeros_like(q0)[:, :, None])[..., 0], exact, rtol=1e-10, atol=1e-8)
+    z = 0.3 * torch.randn(q0.shape, generator=gen, dtype=torch.float64)  # 0.3 noise sigmas a DOF
+    moved = cost(q0 + z * tracker.model.noise_sigma, evidence, prior)
+    linear = lin.value(z[:, :, None])[..., 0]
+    assert float(((linear - moved) / moved).abs().max()) < 0.02, (linear, moved)
+
+
+@pytest.mark.parametrize("pair_limit_rad", [0.0, -0.5])
+def test_linearised_gradient_gradcheck_float64(scene, pair_limit_rad):
+    """The written-out gradient (``LinearisedCost.gradient``: the bilinear read's backward kernel,
+    the quadratic terms, the limits, the shoulder pair) is the derivative of the linearised
+    cost: ``gradcheck`` against central differences of ``value``, in float64."""
+    from torchmocap.refine.linear import LinearisedCost
+
+    tracker, evidence, truth = _double_setup(scene, (8, 16), pair_limit_rad)
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    gen = torch.Generator().manual_seed(17)
+    q0 = torch.stack([truth + _perturbation(17, gen, 0.05, 15.0).double() for _ in range(2)], 1)
+    lin = LinearisedCost(cost, q0, evidence, truth)
+    z = (0.4 * torch.randn(q0.shape, generator=gen, dtype=torch.float64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(lin, (z,), eps=1e-6, atol=1e-5, rtol=1e-4)
+    assert float(lin.gradient(z.detach())[..., 3:].abs().sum()) > 0  # the image terms move the joints
+
+
+def test_linearised_jacobian_is_autograds_float64(scene):
+    """The forward-difference Jacobian of the line knots (the edge points interpolate them) is
+    autograd's through ``GridLogLikelihood.knots`` (FK, corners, projection, distortion), at a
+    small step; and the edge points from the knots are ``geometry``'s."""
+    from torchmocap.refine.linear import LinearisedCost
+
+    tracker, evidence, truth = _double_setup(scene, (12,))
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings(fd_sigmas=1e-5))
+    q0 = truth[:, None]  # [1, 1, D]
+    lin = LinearisedCost(cost, q0, evidence, None)
+    scale = tracker.model.noise_sigma.double()
+    knots_of = lambda z: cost.grid.knots(q0 + (z * scale)[None, None])[0]  # noqa: E731  [1, C, LK, 2]
+    J = torch.autograd.functional.jacobian(knots_of, torch.zeros(17, dtype=torch.float64))  # [1, C, LK, 2, D]
+    expected = J[0].permute(0, 2, 1, 3).reshape(-1, 17)  # rows: camera, xy, knot (JT_knots' order)
+    torch.testing.assert_close(lin.JT_knots[0].T, expected, rtol=1e-4, atol=1e-6)
+    assert float(expected.abs().max()) > 1e-3
+    with torch.no_grad():
+        torch.testing.assert_close(lin._grid(torch.zeros(1, 1, 1, 17, dtype=torch.float64)),
+                                   cost.grid.geometry(q0)[0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("rescore", [False, True])
+def test_linearised_refinement_matches_the_exact_refinement(scene, rescore):
+    """The linearised refinement (the default) reaches the exact one's key point error within
+    10 % from perturbed poses, and never returns a pose above the start's exact cost with
+    ``rescore`` (without, its linearised cost, exact at the start, never rises). Measured, 12
+    steps: 120 mm -> exact 70.2, linearised 66.6 (68.9 with rescore)."""
+    tracker, evidence, truth = _setup(scene, frames=(8, 12, 16, 20))
+    gen = torch.Generator().manual_seed(5)
+    start = tracker.model.clamp(truth + torch.stack([_perturbation(17, gen) for _ in range(len(truth))]))
+    exact = FrameCost(tracker.likelihood, tracker.model, RefineSettings(prior_scale=6.0, linearise=False))
+    linear = FrameCost(tracker.likelihood, tracker.model, RefineSettings(prior_scale=6.0, rescore=rescore))
+    q_exact, _ = refine_poses(exact, start[:, None], evidence, start, steps=12)
+    q_linear, c = refine_poses(linear, start[:, None], evidence, start, steps=12)
+    before = _keypoint_error_mm(tracker.model, start, truth)
+    e_exact = _keypoint_error_mm(tracker.model, q_exact, truth)
+    e_linear = _keypoint_error_mm(tracker.model, q_linear, truth)
+    assert e_exact < before and e_linear < 1.1 * e_exact, (before, e_exact, e_linear)
+    start_cost = exact(start[:, None], evidence, start)[:, 0]
+    assert bool((c <= start_cost + 1e-4).all())
+    if rescore:
+        torch.testing.assert_close(c, exact(q_linear[:, None], evidence, start)[:, 0])

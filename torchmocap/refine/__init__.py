@@ -5,7 +5,9 @@
   configured) + a prior towards the filter's estimate + soft joint limits; ``FrameEvidence``,
   the frames' maps and blobs; ``RefineSettings``.
 - ``frame``: ``refine_poses``, a few Adam steps per frame from the estimate (and the filter's
-  best particles), batched, no host synchronisation in the loop.
+  best particles), batched, no host synchronisation in the loop; by default on the geometry
+  linearised once a frame (``linear``: ``LinearisedCost``, ``refine.linearise``).
+- ``adam``: ``AdamSteps``, Adam written out on tensors.
 - ``trajectory``: ``refine_trajectory`` (all frames jointly, with a smoothness term on the
   acceleration) and ``smooth_trajectory`` (the pure smoother, no images).
 - ``online``: ``FrameRefiner``, per-frame refinement inside ``track`` (``--refine frame``).

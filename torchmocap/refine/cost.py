@@ -91,6 +91,7 @@ class FrameCost:
         s = settings
         self.limit_sigma = torch.where(model.is_angle, s.limit_sigma_rad, s.limit_sigma_mm)  # [D]
         self.grid = GridLogLikelihood(likelihood) if likelihood.use_fast_path else None
+        self.cache: dict = {}  # constants of the refinement per (kind, dtype, device): refine.linear
 
     def log_likelihood(self, q: torch.Tensor, evidence: FrameEvidence) -> torch.Tensor:
         """``q [F, B, D]`` -> ``[F, B]``, the tracker's log p(z | q) of each row on its frame

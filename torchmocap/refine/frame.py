@@ -9,7 +9,10 @@ no branching on tensor values), the same code on CPU and GPU, in the dtype of ``
 a small batch (``ONE_THREAD_ROWS`` poses or fewer: the per-frame case) runs on one intra-op
 thread: its operations are far too small to share, and with two threads every one of the few
 hundred operations a step waits at an OpenMP barrier, which on a busy machine cost more than the
-work (the refinement of one frame ran 2-4x slower).
+work (the refinement of one frame ran 2-4x slower). With ``refine.linearise`` (the default, and
+the likelihood on the fast path) the steps run on the geometry linearised once a frame
+(``linear.refine_linearised``: ~7x less CPU time a frame at the same results); otherwise every
+step goes through the exact cost (``_refine``).
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ import contextlib
 
 import torch
 
+from torchmocap.refine.adam import AdamSteps
 from torchmocap.refine.cost import FrameCost, FrameEvidence
+from torchmocap.refine.linear import refine_linearised
 
 __all__ = ["AdamSteps", "ONE_THREAD_ROWS", "refine_poses", "candidate_poses"]
 
@@ -40,31 +45,6 @@ def _one_cpu_thread(q: torch.Tensor):
             torch.set_num_threads(threads)
 
 
-class AdamSteps:
-    """Adam on a tensor ``z`` (no ``torch.optim``: no host reads of a step counter).
-
-    Args:
-        z: the parameter (updated in place, no autograd history).
-        lr: the learning rate (units of z).
-    """
-
-    def __init__(self, z: torch.Tensor, lr: float, betas=(0.9, 0.999), eps: float = 1e-8):
-        self.z, self.lr, self.betas, self.eps = z, lr, betas, eps
-        self.m = torch.zeros_like(z)
-        self.v = torch.zeros_like(z)
-        self.t = 0
-
-    @torch.no_grad()
-    def step(self, grad: torch.Tensor) -> None:
-        b1, b2 = self.betas
-        self.t += 1
-        self.m.mul_(b1).add_(grad, alpha=1 - b1)
-        self.v.mul_(b2).addcmul_(grad, grad, value=1 - b2)
-        m_hat = self.m / (1 - b1 ** self.t)
-        v_hat = self.v / (1 - b2 ** self.t)
-        self.z.sub_(self.lr * m_hat / (v_hat.sqrt() + self.eps))
-
-
 def candidate_poses(estimate: torch.Tensor, particles: torch.Tensor | None, log_w: torch.Tensor | None,
                     count: int) -> torch.Tensor:
     """``[B, D]`` starting poses: the estimate ``[D]`` and the ``count - 1`` particles
@@ -84,8 +64,11 @@ def refine_poses(cost: FrameCost, q0: torch.Tensor, evidence: FrameEvidence, q_p
         ``(q [F, D], cost [F])``: per frame, the pose of lowest cost among all B rows and all
         iterates (the starting poses included), and its cost.
     """
+    steps = cost.settings.steps if steps is None else steps
     with _one_cpu_thread(q0):
-        return _refine(cost, q0, evidence, q_prior, cost.settings.steps if steps is None else steps)
+        if cost.settings.linearise and cost.grid is not None:  # the default: refine.linearise
+            return refine_linearised(cost, q0, evidence, q_prior, steps)
+        return _refine(cost, q0, evidence, q_prior, steps)
 
 
 def _refine(cost: FrameCost, q0: torch.Tensor, evidence: FrameEvidence, q_prior: torch.Tensor | None,

@@ -30,7 +30,6 @@ import torch
 import torch.nn.functional as F
 
 from torchmocap.body.edge_grid import FAR
-from torchmocap.body.edges import _distort_xy
 from torchmocap.cues import EdgeSums, log_p_distance_missing, log_p_edge_sad_grid, log_p_edge_ssd_grid
 from torchmocap.tracking.likelihood import LikelihoodFactory
 
@@ -68,9 +67,15 @@ class _Constants:
         self.far = torch.tensor([FAR, 0.0], dtype=dtype, device=device)
         self.is_x = torch.tensor([True, False], device=device)
         self.dist = cast(eg.dist) if eg.has_distortion else None  # [8, C, 1, 1, 1]
+        if self.dist is not None:  # which terms the rig has (exact zeros skipped: the same numbers)
+            self.dist_coefs = self.dist.unbind(0)
+            self.has_k3 = bool(eg.dist[4].any())
+            self.rational = bool(eg.dist[5:].any())
         self.line_corners = eg.line_corners.to(device)
         self.cap_end, self.cap_part = eg.cap_end.to(device), eg.cap_part.to(device)
         self.cap_sign = cast(eg.cap_sign)
+        self.r1_cap = self.r1.flatten(1, 2)[:, self.cap_end]  # [1, caps, 1]: the capped ends' radii
+        self.r2_cap = self.r2.flatten(1, 2)[:, self.cap_end]
         # each point interpolates two neighbouring knots of its line (the dense weights' two
         # non-zeros per column): a gather and a weighted sum instead of a GEMM (whose thin
         # backward [LK, P] @ [P, 2 N] is a slow path of the CPU BLAS)
@@ -80,6 +85,18 @@ class _Constants:
         self.knot_weights = cast(pair.values)[:, :, None]  # [P, 2, 1]
         self.blob_frames = fk.out_index[model.blob_link].to(device)
         self.blob_offset = cast(model.blob_offset)[:, None, :, None]  # [3 blobs, 1, 3, 1]
+
+
+def _distort(x: torch.Tensor, y: torch.Tensor, k: _Constants):
+    """``body.edges._distort_xy`` (OpenCV's model) without the terms whose coefficients are all
+    zero on the rig (k3; the rational k4..k6): bit for bit the same numbers, fewer ATen calls."""
+    k1, k2, p1, p2, k3, k4, k5, k6 = k.dist_coefs
+    xx, yy, xy2 = x * x, y * y, 2 * x * y
+    r2 = xx + yy
+    radial = 1 + r2 * (k1 + r2 * ((k2 + r2 * k3) if k.has_k3 else k2))
+    if k.rational:
+        radial = radial / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    return x * radial + p1 * xy2 + p2 * (r2 + 2 * xx), y * radial + p1 * (r2 + 2 * yy) + p2 * xy2
 
 
 class GridLogLikelihood:
@@ -123,13 +140,13 @@ class GridLogLikelihood:
         # one split (one backward node) rather than a slice per level
         for (lo, hi, run, index), local_level in zip(k.levels, local.split(k.level_sizes)):
             above = levels[-1]
-            par = above[run[0]:run[1]] if run is not None else above[index]  # [J or 1, 3, 4, N]
+            par = above[run[0]:run[1]] if run is not None else above.index_select(0, index)  # [J or 1, 3, 4, N]
             levels.append((par[:, :, :, None] * local_level).sum(2))
         return torch.cat(levels)
 
     def edge_grid(self, k: _Constants, T: torch.Tensor):
         """Frames ``[Fr, 3, 4, N]`` -> (normalised grid points ``[C, P, N, 2]``, as ``EdgeGrid``)."""
-        Tp = T[k.primitive_frames]  # [Pr, 3, 4, N]
+        Tp = T.index_select(0, k.primitive_frames)  # [Pr, 3, 4, N] (index_select: a tenth of indexing's CPU overhead)
         rotated = (Tp[:, None, :, :3] * k.vectors).sum(3)  # [Pr, 4, 3, N]: R a, R b, e1, e2
         ends = rotated[:, :2] + Tp[:, None, :, 3]  # [Pr, end, 3, N]
         e1, e2 = rotated[:, 2:3], rotated[:, 3:4]  # [Pr, 1, 3, N]
@@ -141,48 +158,62 @@ class GridLogLikelihood:
         offset = (k.r1 * cn)[:, :, :, None] * e1 + (k.r2 * sn)[:, :, :, None] * e2  # [C, Pr, end, 3, N]
         X = torch.stack((ends + offset, ends - offset), 2).flatten(1, 3)  # [C, 4 Pr, 3, N]
         if k.cap_end.numel():  # the capped ends' outer rim points (EdgeGrid.forward)
-            pick = lambda t: t.flatten(1, 2)[:, k.cap_end]  # noqa: E731  [C, Pr, end, N] -> [C, caps, N]
-            r1, r2 = k.r1.flatten(1, 2)[:, k.cap_end], k.r2.flatten(1, 2)[:, k.cap_end]
-            end_points = ends.flatten(0, 1)[k.cap_end]  # [caps, 3, N]
+            pick = lambda t: t.flatten(1, 2).index_select(1, k.cap_end)  # noqa: E731  [C, Pr, end, N] -> [C, caps, N]
+            r1, r2 = k.r1_cap, k.r2_cap
+            end_points = ends.flatten(0, 1).index_select(0, k.cap_end)  # [caps, 3, N]
             with torch.no_grad():  # which half of the rim: piecewise constant
-                u = (ends[:, 1] - ends[:, 0])[k.cap_part]
+                u = (ends[:, 1] - ends[:, 0]).index_select(0, k.cap_part)
                 flip = ((k.centers - end_points[None]) * u).sum(2).sign() * k.cap_sign  # [C, caps, N]
             b1, b2 = -r1 * pick(sn) * flip, r2 * pick(cn) * flip
-            rim = end_points + b1[:, :, None] * e1[k.cap_part, 0] + b2[:, :, None] * e2[k.cap_part, 0]
+            rim = end_points + b1[:, :, None] * e1[:, 0].index_select(0, k.cap_part) \
+                + b2[:, :, None] * e2[:, 0].index_select(0, k.cap_part)
             X = torch.cat((X, rim), 1)
         Xc = (k.R_cam * X[:, :, None]).sum(3) + k.t_cam  # [C, corners, 3, N]
         z = Xc[:, :, 2]
         xy = Xc[:, :, :2] / z.clamp(min=self.factory.edge_grid.min_depth_mm)[:, :, None]  # [C, corners, 2, N]
         C, N = xy.shape[0], xy.shape[-1]
         lines = k.line_corners.shape[0] // 2
-        xy = xy[:, k.line_corners].view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
+        xy = xy.index_select(1, k.line_corners).view(C, lines, 2, 2, N)  # [C, line, end, xy, N]
         with torch.no_grad():
-            behind = (z[:, k.line_corners] <= self.factory.edge_grid.min_depth_mm).view(C, lines, 2, N).any(2)
+            behind = (z.index_select(1, k.line_corners) <= self.factory.edge_grid.min_depth_mm).view(C, lines, 2, N).any(2)
         knots = torch.lerp(xy[:, :, :1], xy[:, :, 1:], k.knot_tau)  # [C, lines, K, 2, N]
         x, y = knots[:, :, :, 0], knots[:, :, :, 1]
         if k.dist is not None:  # OpenCV's model, EdgeGrid's (out of place: differentiable)
-            x, y = _distort_xy(x, y, k.dist)
+            x, y = _distort(x, y, k)
         grid = torch.stack((x, y), -1) * k.scale + k.offset  # [C, lines, K, N, 2]
         grid = torch.where(behind[:, :, None, :, None] & k.is_x, k.far, grid)  # x far outside, as EdgeGrid
         return grid.flatten(1, 2)  # [C, lines * K, N, 2] knots, line-major
 
-    def geometry(self, q: torch.Tensor):
-        """``q [F, B, D]`` -> (the edge points as grids ``[F * C, P, B, 2]`` or None, the face
-        and hand model points ``[F, B, 3, 3]`` mm or None): FK, corners, projection, distortion."""
+    def knots(self, q: torch.Tensor):
+        """``q [F, B, D]`` -> (every camera's line knots ``[F, C, LK, B * 2]`` (normalised grid
+        units, xy last) or None, the face and hand model points ``[F, B, 3, 3]`` mm or None): FK,
+        corners, projection, distortion."""
         Fn, B, D = q.shape
         k = self.constants(q.dtype, q.device)
         T = self.frames(k, q.reshape(Fn * B, D))
-        grid = points = None
+        knots = points = None
         if self.use_edges:
             knots = self.edge_grid(k, T)  # [C, LK, N, 2]
-            C, P = knots.shape[0], k.knot_weights.shape[0]
-            knots = knots.view(C, -1, Fn, B * 2).permute(2, 0, 1, 3)  # [F, C, LK, 2 B]
-            pairs = knots[:, :, k.knot_pairs].view(Fn, C, P, 2, 2 * B)
-            grid = (pairs * k.knot_weights).sum(3).view(Fn * C, P, B, 2)
+            knots = knots.view(knots.shape[0], -1, Fn, B * 2).permute(2, 0, 1, 3)  # [F, C, LK, 2 B]
         if self.use_blobs:
-            Tb = T[k.blob_frames]  # [3, 3, 4, N]
+            Tb = T.index_select(0, k.blob_frames)  # [3, 3, 4, N]
             points = ((Tb[:, :, :3] * k.blob_offset).sum(2) + Tb[:, :, 3]).permute(2, 0, 1).reshape(Fn, B, 3, 3)
-        return grid, points
+        return knots, points
+
+    def points_of_knots(self, knots: torch.Tensor) -> torch.Tensor:
+        """Knots ``[F, C, LK, B * 2]`` -> the edge points as grids ``[F * C, P, B, 2]``: each
+        point between two knots of its line."""
+        k = self.constants(knots.dtype, knots.device)
+        Fn, C, _, B2 = knots.shape
+        P = k.knot_weights.shape[0]
+        pairs = knots.index_select(2, k.knot_pairs).view(Fn, C, P, 2, B2)
+        return (pairs * k.knot_weights).sum(3).view(Fn * C, P, B2 // 2, 2)
+
+    def geometry(self, q: torch.Tensor):
+        """``q [F, B, D]`` -> (the edge points as grids ``[F * C, P, B, 2]`` or None, the face
+        and hand model points ``[F, B, 3, 3]`` mm or None): FK, corners, projection, distortion."""
+        knots, points = self.knots(q)
+        return (None if knots is None else self.points_of_knots(knots)), points
 
     def score(self, q: torch.Tensor, grid, points, gradient: torch.Tensor, positions_mm: torch.Tensor,
               present: torch.Tensor) -> torch.Tensor:

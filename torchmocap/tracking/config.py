@@ -317,6 +317,18 @@ class RefineConfig:
     """... and of this sigma for the root translation."""
     candidates: int = 1
     """Poses refined per frame as one batch: the estimate, plus the filter's best ``candidates - 1`` particles."""
+    linearise: bool = True
+    """Per-frame refinement on the geometry linearised once a frame (the edge lines' knots and
+    the blob model points by forward differences, one batched FK; the map reads, cues and
+    priors exact at every step; ``refine.linear``): ~8x less CPU time a frame than a forward
+    and backward of the exact cost every step, the same gain. False: every step through the
+    exact cost (docs/refinement.md)."""
+    fd_sigmas: float = 0.1
+    """The forward-difference step of that linearisation, in noise sigmas per DOF."""
+    rescore: bool = False
+    """With ``linearise``: each frame keeps the iterate of lowest *exact* cost (all iterates
+    scored in one more batched FK, ~1.35x the time); False: of lowest linearised cost (exact at
+    the start, so the start is never beaten by a worse pose on that cost)."""
     trajectory_steps: int = 150
     """Adam steps of the trajectory refinement (``track --refine trajectory``)."""
     accel_sigma_rad: float = 0.02
@@ -332,7 +344,7 @@ class RefineConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise ValueError(f"'refine.{key}' must be an integer >= {least}, got {value!r}")
         for key in ("step_sigmas", "prior_scale", "limit_sigma_rad", "limit_sigma_mm", "accel_sigma_rad",
-                    "accel_sigma_mm", "smooth_closeness"):
+                    "accel_sigma_mm", "smooth_closeness", "fd_sigmas"):
             positive(f"refine.{key}", getattr(self, key))
 
 
