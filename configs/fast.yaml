@@ -65,6 +65,8 @@ cues:
   torso_depth: false
   sigma_torso_px: 0.3
   torso_band_mm: 250.0
+  facing_weight: 0.0
+  hand_matching: labelled
 filter:
   particles: 1000
   amplification: 1.0
@@ -103,6 +105,10 @@ tracker:
   hand_proposal_reach_margin_mm: 150.0
   root_proposal_fraction: 0.1
   root_proposal_lateral_sigma_mm: 20.0
+  turn_proposal_fraction: 0.0
+  facing_face_fraction: 0.8
+  facing_back_fraction: 0.55
+  facing_min_radius_px: 8.0
   upright_sigma_rad: 0.2
   learn_colors: true
   partitioned: false

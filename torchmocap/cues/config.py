@@ -160,8 +160,30 @@ class CueConfig:
     bottom row (the hem) up (mm, turned into rows at the region's coarse depth): the waist and
     lower torso, below the shoulders and the raised arms."""
 
+    facing_weight: float = 0.0
+    """0: off. Otherwise the facing cue (``cues.facing``): each particle gains this many nats
+    times the cosine between its face's direction and the direction to the cameras, times the
+    frame's evidence in [-1, 1] (+1: skin above the face blob's centre, a face; -1: hair there,
+    the blob is the nape; ``tracking.facing_evidence``, ``tracker.facing_face_fraction``,
+    ``facing_back_fraction``). The silhouette does not tell a front view from a back view; the
+    face does."""
+
+    hand_matching: str = "labelled"
+    """Eq. 9's hand blobs: ``labelled`` (the left / right labels as the blob search gives them,
+    the paper's) or ``either`` (per particle, the labelling of the two hands that fits it
+    best, ``cues.facing.log_p_distance_either_hands``; the hand proposal likewise moves each
+    particle's arms onto the blobs labelled as they fit it, ``tracking.turn_proposal``): labels
+    by image side or by the last estimate's facing then do not veto a particle that faces the
+    other way. ``facing``: either way on frames whose facing evidence (``cues.facing_weight``) is
+    negative (a nape seen), as labelled on the others. Not used by partitioned sampling."""
+
     def __post_init__(self) -> None:
         parse_likelihood(self.likelihood)
+        w = self.facing_weight
+        if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
+            raise ValueError(f"cues.facing_weight must be a number >= 0, got {w!r}")
+        if self.hand_matching not in ("labelled", "either", "facing"):
+            raise ValueError(f"cues.hand_matching must be 'labelled', 'either' or 'facing', got {self.hand_matching!r}")
         if not isinstance(self.torso_depth, bool):
             raise ValueError(f"cues.torso_depth must be true or false, got {self.torso_depth!r}")
         for key in ("sigma_g", "sigma_r", "sigma_d_mm", "sigma_search_px", "mu_px", "sigma_torso_px",

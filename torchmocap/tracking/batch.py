@@ -45,6 +45,7 @@ from torchmocap.filters import StepResult
 from torchmocap.imaging import ImageMaps
 from torchmocap.schema import ConfigError
 from torchmocap.tracking.tracker import STAGES, FrameResult, Tracker
+from torchmocap.tracking.turn_proposal import chain, hands_either_way
 
 __all__ = ["BatchTracker", "batch_key"]
 
@@ -171,6 +172,11 @@ class BatchTracker:
         pos = torch.stack([b.positions_mm for b in blobs]).to(self.device)  # [G, 3, 3]
         present = torch.stack([b.present for b in blobs]).to(self.device)  # [G, 3]
         fns: dict[int, object] = {}
+        facing = None  # [G] each row's facing evidence (cues.facing_weight, tracking.facing_evidence)
+        if lead.config.cues.facing_weight:
+            evidence = [self.trackers[s].facing(ImageMaps(maps.gradient[g], maps.shirt[g], maps.skin[g]), blobs[g])
+                        for g, s in enumerate(rows)]
+            facing = torch.tensor([e or 0.0 for e in evidence], device=self.device)
 
         def flat_fn(n: int):
             """The lead tracker's likelihood for ``q [G * n, D]`` (n particles of each row): the
@@ -179,7 +185,9 @@ class BatchTracker:
                 rows_blobs = BlobObservation(pos[:, None].expand(G, n, 3, 3).reshape(G * n, 3, 3),
                                              present[:, None].expand(G, n, 3).reshape(G * n, 3),
                                              torch.zeros(0), torch.zeros(0))
-                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False)  # chunked per row here
+                rows_facing = None if facing is None else facing[:, None].expand(G, n).reshape(G * n)
+                # chunked per row here
+                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False, facing=rows_facing)
             return fns[n]
 
         step = max(1, self.chunk_particles // G)
@@ -195,8 +203,14 @@ class BatchTracker:
         if lead.hand_proposal is not None:  # each row's arms toward its own hand blobs
             rows_blobs = BlobObservation(pos, present, torch.zeros(0), torch.zeros(0))
             propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
+            either = lead.likelihood.hands_either_way(facing)  # bool, or [G] per row
+            if torch.is_tensor(either) or either:  # each particle's arms onto the blobs that fit it
+                propose = hands_either_way(lead.hand_proposal, lead.model, pos[:, 1:], present[:, 1:], self.generator,
+                                           either)
         if lead.root_proposal is not None and torsos is not None and any(t is not None for t in torsos):
             propose = self._root_then(propose, torsos)
+        if lead.turn_proposal is not None:  # first, some particles to their depth mirror
+            propose = chain(lead.turn_proposal.for_frame(self.generator), propose)
         amp = None
         if not searching and lead.config.tracker.adaptive_noise_mm > 0:  # [G, 1, D]: each row's arms by its blobs
             amp = torch.stack([torch.as_tensor(self.trackers[s].adaptive_amplification(b), dtype=q.dtype,

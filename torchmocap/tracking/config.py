@@ -143,6 +143,24 @@ class TrackerConfig:
     away in 1.5 s."""
     root_proposal_lateral_sigma_mm: float = 20.0
     """The noise (mm) added to the x of the particles the root proposal moves."""
+    turn_proposal_fraction: float = 0.0
+    """0: off. Otherwise, each frame, this fraction of the particles is moved to its depth
+    mirror (``tracking.turn_proposal``: the pose reflected in the frontal plane through the
+    pelvis, left and right exchanged: the same silhouette facing the other way), at random,
+    before the root and hand proposals; only the facing cue (``cues.facing_weight``) and the
+    hand labels tell the two modes apart (docs/experiments.md §11.1)."""
+    facing_face_fraction: float = 0.8
+    """The facing cue's evidence (``cues.facing_weight``, ``tracking.facing_evidence``): +1 when
+    at least this fraction of the upper half of a disc of the head's radius about the face
+    blob's centroid is skin (mean of the two images; a face's forehead and eyes: 83-92 % on a
+    clean front view of the tuning split, 56-83 % on a dark one), -1 at
+    ``facing_back_fraction`` or less, linear between; 0 without a face blob or with a disc
+    not inside its image."""
+    facing_back_fraction: float = 0.55
+    """See ``facing_face_fraction`` (a back view's blob is the nape, hair above it: 20-48 %)."""
+    facing_min_radius_px: float = 8.0
+    """No facing evidence when the head's radius at the face blob's depth is under this (px): a
+    head 4.3 m or more from the paper's rig shows no hairline (a front view at 4-5 m: -1)."""
     upright_sigma_rad: float = 0.2
     """0: off. Otherwise a prior on the root's lean (pitch) and tilt (roll): a zero-mean
     Gaussian of this width. The silhouette barely changes when the torso leans toward the
@@ -197,6 +215,12 @@ class TrackerConfig:
         if not 0 <= self.root_proposal_fraction <= 1:
             raise ValueError(f"'tracker.root_proposal_fraction' must be in [0, 1], got {self.root_proposal_fraction!r}")
         non_negative("tracker.root_proposal_lateral_sigma_mm", self.root_proposal_lateral_sigma_mm)
+        if not 0 <= self.turn_proposal_fraction <= 1:
+            raise ValueError(f"'tracker.turn_proposal_fraction' must be in [0, 1], got {self.turn_proposal_fraction!r}")
+        non_negative("tracker.facing_min_radius_px", self.facing_min_radius_px)
+        if not 0 <= self.facing_back_fraction < self.facing_face_fraction <= 1:
+            raise ValueError("'tracker.facing_back_fraction' and 'tracker.facing_face_fraction' must satisfy "
+                             f"0 <= back < face <= 1, got {self.facing_back_fraction!r}, {self.facing_face_fraction!r}")
         if not 0 <= self.lost_confidence <= 1:
             raise ValueError(f"'tracker.lost_confidence' must be in [0, 1], got {self.lost_confidence!r}")
 

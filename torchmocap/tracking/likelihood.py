@@ -21,6 +21,7 @@ from torchmocap.blobs.shirt_depth import ShirtDepth
 from torchmocap.body import BodyModel, EdgeGrid
 from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
                              log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
+from torchmocap.cues.facing import facing_towards_camera, log_p_distance_either_hands, log_p_facing
 from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
@@ -90,6 +91,11 @@ class LikelihoodFactory:
         self.use_torso = config.cues.torso_depth
         self.pelvis_link = model.link_names.index("pelvis")
         self.torso_height_mm = torso_band_height_mm(model.subject, config.cues.torso_band_mm)
+        # the facing cue (cues.facing): the head link's forward axis and centre
+        self.facing_weight = config.cues.facing_weight
+        self.head_link = model.link_names.index("head")
+        self.neck_to_head_mm = float(model.subject.neck_to_head)
+        self.hands_either = config.cues.hand_matching == "either"
 
     def _make_partitions(self):
         """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
@@ -140,13 +146,44 @@ class LikelihoodFactory:
         T = frames[self.model.fused_fk.out_index[self.pelvis_link]]  # [3, 4, N]
         return T[2, 2] * self.torso_height_mm + T[2, 3]
 
+    def facing_from_links(self, link_poses: torch.Tensor) -> torch.Tensor:
+        """``[N, L, 4, 4]`` -> ``[N]`` how far each face points at the cameras
+        (``cues.facing.facing_towards_camera`` of the head link's forward axis and centre)."""
+        T = link_poses[:, self.head_link]
+        return facing_towards_camera(T[:, :3, 0], T[:, :3, 3] + T[:, :3, 2] * self.neck_to_head_mm)
+
+    def facing_from_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """FK frames particle last ``[F, 3, 4, N]`` -> ``[N]``, as ``facing_from_links``."""
+        T = frames[self.model.fused_fk.out_index[self.head_link]]  # [3, 4, N]
+        return facing_towards_camera(T[:, 0].T, (T[:, 3] + T[:, 2] * self.neck_to_head_mm).T)
+
+    def hands_either_way(self, facing) -> bool | torch.Tensor:
+        """Whether Eq. 9 takes the hands either way (``cues.hand_matching``): ``either`` always,
+        ``facing`` where the frame's facing evidence (float, or ``[N]``) is negative."""
+        if self.config.cues.hand_matching == "facing":
+            return False if facing is None else facing < 0
+        return self.hands_either
+
+    def blob_term(self, model_points: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
+                  either=None) -> torch.Tensor:
+        """Eq. 9 on ``model_points [..., N, 3, 3]``, the hands either way where ``either`` (bool or
+        ``[N]``; None: ``cues.hand_matching: either``), else as labelled."""
+        cfg = self.config.cues
+        either = self.hands_either if either is None else either
+        labelled = log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
+        if not torch.is_tensor(either) and not either:
+            return labelled
+        best = log_p_distance_either_hands(model_points, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
+        return torch.where(either, best, labelled) if torch.is_tensor(either) else best
+
     def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor,
-                   torso: ShirtDepth | None = None) -> CueInputs:
+                   torso: ShirtDepth | None = None, pose=None) -> CueInputs:
         """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
         samples when Eq. 3 is used), the model's face and hand points, and the frame's maps and
         blobs (``positions [3, 3]`` mm, ``present [3]``), and with the torso depth cue on and a
-        measured ``torso``, the model torso point's depth."""
-        pose = self.model(q)
+        measured ``torso``, the model torso point's depth (``pose``: the FK of ``q`` when the caller
+        has it)."""
+        pose = self.model(q) if pose is None else pose
         with_torso = self.use_torso and torso is not None
         edges = sampler(pose.link_poses, with_normals=self.needs_normals)
         region_uv = None
@@ -162,15 +199,21 @@ class LikelihoodFactory:
             torso_measured_mm=torso.depth_mm if with_torso else None,
             torso_sigma_mm=self.torso_sigma_mm(torso) if with_torso else None)
 
-    def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None):
+    def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None,
+             facing: float | None = None):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
         (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
         ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
         tied to rows of the maps and blobs, as ``BatchTracker``'s) and the shirt band's measured
-        depth ``torso`` (``cues.torso_depth``; None: no torso depth term)."""
+        depth ``torso`` (``cues.torso_depth``; None: no torso depth term) and the frame's facing
+        evidence in [-1, 1] (``cues.facing_weight``; a float, or ``[N]`` for rows of particles tied
+        to rows of evidence; None or 0: no facing term)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
-        stages = self.fast_stages(maps.gradient, positions, present, torso) \
+        if not self.facing_weight or facing is None or (not torch.is_tensor(facing) and not facing):
+            facing = None
+        either = self.hands_either_way(facing)
+        stages = self.fast_stages(maps.gradient, positions, present, torso, facing, either) \
             if self.use_fast_path and maps.gradient.dim() == 4 else None
 
         def fast_fn(q: torch.Tensor) -> torch.Tensor:
@@ -179,8 +222,16 @@ class LikelihoodFactory:
             return score(q, read(points), model)
 
         def reference_fn(q: torch.Tensor) -> torch.Tensor:
-            inputs = self.cue_inputs(q, self.sampler, maps, positions, present, torso)
-            return self.likelihood(inputs) + self.log_prior(q)
+            pose = self.model(q)
+            inputs = self.cue_inputs(q, self.sampler, maps, positions, present, torso, pose)
+            log_l = self.likelihood(inputs) + self.log_prior(q)
+            if (torch.is_tensor(either) or either) and "eq9" in self.likelihood.terms:  # as labelled -> either way
+                cfg = self.config.cues
+                log_l = log_l + self.blob_term(inputs.model_points_mm, positions, present, either) - log_p_distance_missing(
+                    inputs.model_points_mm, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
+            if facing is not None:
+                log_l = log_l + log_p_facing(self.facing_from_links(pose.link_poses), facing, self.facing_weight)
+            return log_l
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
             # the fast path computes no gradients: q that needs them (refinement) takes the reference
@@ -198,7 +249,7 @@ class LikelihoodFactory:
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
     def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
-                    torso: ShirtDepth | None = None):
+                    torso: ShirtDepth | None = None, facing: float | None = None, either=None):
         """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``) and the torso
         depth cue, one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py``
         times them apart): ``project(q) -> (GridPoints | None, model)`` (FK and edge points;
@@ -220,7 +271,8 @@ class LikelihoodFactory:
             frames = self.frames_fn(q)
             return (self.grid_fn(frames) if use_edges else None,
                     (self.model.blob_points_from_frames(frames) if use_blobs else None,
-                     self.torso_depth_from_frames(frames) if use_torso else None))
+                     self.torso_depth_from_frames(frames) if use_torso else None,
+                     self.facing_from_frames(frames) if facing is not None else None))
 
         def read(points):
             if points is None:
@@ -229,15 +281,16 @@ class LikelihoodFactory:
                                   points.num_points, squares=squares)
 
         def score(q: torch.Tensor, sums, model) -> torch.Tensor:
-            model_points, torso_depth = model
+            model_points, torso_depth, face_dir = model
             log_l = self.log_prior(q)
             if sums is not None:
                 log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
             if model_points is not None:
-                log_l = log_l + log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm,
-                                                       cfg.blob_depth_weight)
+                log_l = log_l + self.blob_term(model_points, positions, present, either)
             if torso_depth is not None:
                 log_l = log_l + log_p_torso_depth(torso_depth, torso.depth_mm, torso_sigma)
+            if face_dir is not None:
+                log_l = log_l + log_p_facing(face_dir, facing, self.facing_weight)
             return log_l
 
         return project, read, score
@@ -278,7 +331,8 @@ class LikelihoodFactory:
         bare wall or a shirt-coloured area read about 0). ``edge_score``: the mean
         spread-gradient value under its edges. The confidence is the shirt support times
         exp(-d^2 / 2 sigma^2) for the mean distance d of its face and hands from the blobs seen
-        (``tracker.confidence_blob_sigma_mm``), or times ``tracker.confidence_no_blob_factor``
+        (``tracker.confidence_blob_sigma_mm``; with ``cues.hand_matching: either`` the smaller of
+        the hands as labelled and exchanged), or times ``tracker.confidence_no_blob_factor``
         when no blob is seen."""
         t = self.config.tracker
         pose = self.model(q[None])
@@ -294,6 +348,11 @@ class LikelihoodFactory:
         if bool(present.any()):
             d = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0] - blobs.positions_mm.to(self.device), dim=-1)
             blob_error = float(d[present].mean())
+            if self.hands_either:  # the hands labelled as they fit the estimate (cues.hand_matching)
+                swap = [0, 2, 1]
+                d_swapped = torch.linalg.norm(self.model.blob_points_from_links(pose.link_poses)[0]
+                                              - blobs.positions_mm.to(self.device)[swap], dim=-1)
+                blob_error = min(blob_error, float(d_swapped[present[swap]].mean()))
             blob_term = math.exp(-0.5 * (blob_error / t.confidence_blob_sigma_mm) ** 2)
         else:
             blob_error, blob_term = float("nan"), t.confidence_no_blob_factor

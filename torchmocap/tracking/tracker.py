@@ -47,11 +47,13 @@ from torchmocap.tracking.compute import resolve_device
 from torchmocap.tracking.config import TrackConfig
 from torchmocap.tracking.evidence import (CamerasSwapped, ShirtNotFound, colours_tool_hint, looks_swapped,
                                           person_problem, swapped_message)
+from torchmocap.tracking.facing_evidence import frame_facing_evidence
 from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
 from torchmocap.tracking.initialiser import Initialiser
 from torchmocap.tracking.likelihood import LikelihoodFactory, torso_band_height_mm
 from torchmocap.tracking.root_proposal import RootProposal
 from torchmocap.tracking.state import TrackState
+from torchmocap.tracking.turn_proposal import TurnProposal, chain, hands_either_way
 
 __all__ = ["FrameResult", "STAGES", "Tracker"]
 
@@ -136,6 +138,8 @@ class Tracker:
                                            torso_band_height_mm(self.model.subject, config.cues.torso_band_mm),
                                            t.root_proposal_lateral_sigma_mm)
                               if t.root_proposal_fraction > 0 else None)
+        self.turn_proposal = (TurnProposal(self.model, t.turn_proposal_fraction)
+                              if t.turn_proposal_fraction > 0 else None)
         self.generator = torch.Generator(device=self.device).manual_seed(t.seed)
         self.N = config.filter.particles
         self.reset()
@@ -347,8 +351,9 @@ class Tracker:
             timings.update(filter=0.0, estimate=0.0)
             return self.no_estimate(index, time_s, "searching", self.why_not_started(blobs, shirt), blobs, timings)
         searching = st.searching(self.config)
-        fn = self.likelihood.make(maps, blobs, torso=torso)
-        propose = self.proposal(blobs, torso)
+        facing = self.facing(maps, blobs)
+        fn = self.likelihood.make(maps, blobs, torso=torso, facing=facing)
+        propose = self.proposal(blobs, torso, facing)
         partitioned = not searching and self.likelihood.partitions is not None
         result = self.filter_step(
             st.q, st.log_w, fn, propose, searching,
@@ -373,15 +378,27 @@ class Tracker:
         # the blob detector's float64 NumPy geometry of the rig serves the band too
         return measure_shirt_depth(maps.shirt, self.rig, cfg.cues.torso_band_mm, host_rig=self.blob_search.detector.rig)
 
-    def proposal(self, blobs: BlobObservation, torso: ShirtDepth | None):
-        """The filter's ``propose`` of this frame: the root proposal (``torso``), then the hand
-        proposal (``blobs``), those configured; None when neither is."""
+    def facing(self, maps: ImageMaps, blobs: BlobObservation) -> float | None:
+        """The frame's facing evidence in [-1, 1] (``tracking.facing_evidence``: the skin above
+        the face blob's centroid) when the facing cue is on, else None."""
+        if not self.config.cues.facing_weight:
+            return None
+        return frame_facing_evidence(maps.skin, blobs, float(self.rig.left.K[0, 0]),
+                                     float(self.model.subject.head_radius), self.config.tracker)
+
+    def proposal(self, blobs: BlobObservation, torso: ShirtDepth | None, facing: float | None = None):
+        """The filter's ``propose`` of this frame: the turn proposal, the root proposal
+        (``torso``), then the hand proposal (``blobs``; the hands either way as
+        ``cues.hand_matching`` says at the facing evidence ``facing``), those configured."""
+        turns = None if self.turn_proposal is None else self.turn_proposal.for_frame(self.generator)
         roots = None if self.root_proposal is None or torso is None else \
             self.root_proposal.for_shirt(torso, self.likelihood.torso_sigma_mm(torso), self.generator)
         hands = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
-        if roots is None or hands is None:
-            return roots or hands
-        return lambda q: hands(roots(q))
+        if hands is not None and self.likelihood.hands_either_way(facing) is True:  # labels per particle
+            dev = self.model.lower.device
+            hands = hands_either_way(self.hand_proposal, self.model, blobs.positions_mm[1:].to(dev),
+                                     blobs.present[1:].to(dev), self.generator)
+        return chain(turns, roots, hands)
 
     def why_not_started(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> str:
         """The note of a frame on which no person was found."""
