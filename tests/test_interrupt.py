@@ -49,7 +49,7 @@ def _signal_after(proc, poses_csv, sig, frames=2, timeout=240.0):
 def test_track_stops_after_the_current_frame(sig, tmp_path_factory, tmp_path):
     seq = tiny_scene(tmp_path_factory, "wave")
     out = tmp_path / "run"
-    proc = _start(["torchmocap.track", str(seq), "--out", str(out), "--particles", "300", "--quiet"], tmp_path)
+    proc = _start(["torchmocap.track", str(seq), "--out", str(out), "--particles", "2000", "--quiet"], tmp_path)
     rc, _, err = _signal_after(proc, out / "poses.csv", sig)
     assert rc == EXIT[sig], err
     assert "Traceback" not in err
@@ -71,7 +71,7 @@ def test_evaluate_stops_on_sigterm(tmp_path_factory, tmp_path):
     seq = tiny_scene(tmp_path_factory, "wave")
     out = tmp_path / "eval"
     proc = _start(["torchmocap.evaluate", str(seq), "--out", str(out), "--runs", "2", "--serial", "--particles",
-                   "300", "--quiet", "--no-plots"], tmp_path)
+                   "2000", "--quiet", "--no-plots"], tmp_path)
     rc, _, err = _signal_after(proc, out / "runs" / seq.name / "run0" / "poses.csv", signal.SIGTERM)
     assert rc == 143 and "Traceback" not in err, err
     assert err.strip().splitlines() == [f"interrupted after 0 of 2 runs; the runs' outputs in {out}/runs/ (no results)"]
@@ -84,7 +84,7 @@ def test_evaluate_stops_on_sigterm(tmp_path_factory, tmp_path):
 def test_a_killed_run_leaves_its_starting_summary(tmp_path_factory, tmp_path):
     seq = tiny_scene(tmp_path_factory, "wave")
     out = tmp_path / "run"
-    proc = _start(["torchmocap.track", str(seq), "--out", str(out), "--particles", "300", "--quiet"], tmp_path)
+    proc = _start(["torchmocap.track", str(seq), "--out", str(out), "--particles", "2000", "--quiet"], tmp_path)
     _signal_after(proc, out / "poses.csv", signal.SIGKILL, frames=1)
     summary = json.loads((out / "summary.json").read_text())  # whole: written before the first frame
     assert summary["finished"] is False and summary["interrupted"] is False and summary["ended_utc"] is None
