@@ -7,7 +7,8 @@ it (its bounding box is too elongated) or takes its centroid, the middle of the 
 hand, and the model folds its forearm up to put the hand at the elbow.
 
 :func:`split_bare_arms` finds the skin components that are elongated (ratio of their principal
-axes at least ``arm_min_elongation``) and touch the shirt, and keeps of each only its end away
+axes at least ``arm_min_elongation``), long (at least ``arm_min_torso_lengths`` of the shirt
+region's height: not a hand seen edge-on) and touch the shirt, and keeps of each only its end away
 from the shirt: the pixels within ``hand_length_widths`` strip widths of the extreme point along
 the principal axis that lies farther from the shirt (:func:`arm_components`). The rest of the
 strip is returned as the *bare arm* mask, which counts as part of the body when a blob's
