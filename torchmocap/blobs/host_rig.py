@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from torchmocap.geometry.camera import distort_normalized
+from torchmocap.geometry.camera import distort_normalized, midpoint_of_rays
 
 __all__ = ["HostRig"]
 
@@ -125,17 +125,8 @@ class HostRig:
         xr = self.right.undistort(uv_right)
         d1 = _rows_times(np.concatenate((xl, np.ones_like(xl[..., :1])), axis=-1), self.left_R)
         d2 = _rows_times(np.concatenate((xr, np.ones_like(xr[..., :1])), axis=-1), self.right_R)
-        c2 = self.c2
-        a = (d1 * d1).sum(-1)
-        b = (d1 * d2).sum(-1)
-        c = (d2 * d2).sum(-1)
-        e = (d1 * c2).sum(-1)
-        f = (d2 * c2).sum(-1)
-        det = a * c - b * b
         with np.errstate(divide="ignore", invalid="ignore"):
-            s = (c * e - b * f) / det
-            t = (b * e - a * f) / det
-        return 0.5 * (s[..., None] * d1 + c2 + t[..., None] * d2)
+            return midpoint_of_rays(d1, d2, self.c2)
 
     def right_depth(self, X_mm: np.ndarray) -> np.ndarray:
         """``[...]`` z (mm) in the right camera of left-frame points ``[..., 3]``."""

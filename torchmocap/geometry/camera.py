@@ -20,7 +20,24 @@ import torch
 
 from torchmocap.geometry.rotations import skew
 
-__all__ = ["PinholeCamera", "StereoRig", "distort_normalized"]
+__all__ = ["PinholeCamera", "StereoRig", "distort_normalized", "midpoint_of_rays"]
+
+
+def midpoint_of_rays(d1, d2, c2):
+    """``[..., 3]`` midpoints of the closest points of the rays ``s d1`` (from the origin) and
+    ``c2 + t d2``; torch tensors or NumPy arrays alike (``StereoRig.triangulate``, and the
+    float64 NumPy path of the blob stage, ``blobs.host_rig.HostRig``). Parallel rays give
+    inf / nan."""
+    # minimise |s d1 - (c2 + t d2)|^2 over s, t: 2x2 normal equations
+    a = (d1 * d1).sum(-1)
+    b = (d1 * d2).sum(-1)
+    c = (d2 * d2).sum(-1)
+    e = (d1 * c2).sum(-1)
+    f = (d2 * c2).sum(-1)
+    det = a * c - b * b
+    s = (c * e - b * f) / det
+    t = (b * e - a * f) / det
+    return 0.5 * (s[..., None] * d1 + c2 + t[..., None] * d2)
 
 
 def _pad_distortion(dist: torch.Tensor) -> torch.Tensor:
@@ -249,17 +266,7 @@ class StereoRig:
         d1 = rig.left.ray_directions_world(uv_left.to(torch.float64))
         d2 = rig.right.ray_directions_world(uv_right.to(torch.float64))
         c2 = rig.right.center_world_mm.expand_as(d2)
-        # minimise |s d1 - (c2 + t d2)|^2 over s, t: 2x2 normal equations
-        a = (d1 * d1).sum(-1)
-        b = (d1 * d2).sum(-1)
-        c = (d2 * d2).sum(-1)
-        e = (d1 * c2).sum(-1)
-        f = (d2 * c2).sum(-1)
-        det = a * c - b * b
-        s = (c * e - b * f) / det
-        t = (b * e - a * f) / det
-        X = 0.5 * (s.unsqueeze(-1) * d1 + c2 + t.unsqueeze(-1) * d2)
-        return X.to(out_dtype)
+        return midpoint_of_rays(d1, d2, c2).to(out_dtype)
 
     def fundamental_matrix(self) -> torch.Tensor:
         """``[3, 3]`` F for undistorted pixels: ``p_right^T F p_left = 0``."""
