@@ -82,7 +82,7 @@ def test_a_killed_track_run_keeps_whole_frames_up_to_its_last_flush(tmp_path_fac
     out = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "torchmocap.track", str(seq), "--out", str(out), "--particles",
-                             "300", "--quiet"], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
+                             "2000", "--quiet"], cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     t0, seen = time.monotonic(), 0
     try:
