@@ -54,13 +54,22 @@ def _tracker(seq, n, preset=None):
 def test_estimate_covers_the_measured_peak(preset, tmp_path_factory):
     seq = tiny_scene(tmp_path_factory, "wave")
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
-    # the growth of the peak over a warm-up with 100 particles: what N particles add
-    res = subprocess.run([sys.executable, "-c", MEASURE, str(seq), preset, "40000"], env=env, capture_output=True,
-                         text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    r = json.loads(res.stdout.strip().splitlines()[-1])
-    assert r["measured"] > 5e6, r  # the measurement sees the particles (40000 x >= 240 B)
-    assert r["measured"] <= r["estimate"] < 2.5 * r["measured"], r
+    for var in ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"):
+        env.pop(var, None)
+    # glibc's defaults, then every block on the heap: the allocator's worst fragmentation, which
+    # a machine reaches once glibc's dynamic mmap threshold has risen (CI measured 245 MB where
+    # this machine's defaults gave 185 MB)
+    all_heap = {**env, "MALLOC_MMAP_THRESHOLD_": str(2**30), "MALLOC_TRIM_THRESHOLD_": str(2**30)}
+    measured = []
+    for run_env in (env, all_heap):
+        # the growth of the peak over a warm-up with 100 particles: what N particles add
+        res = subprocess.run([sys.executable, "-c", MEASURE, str(seq), preset, "40000"], env=run_env,
+                             capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr
+        r = json.loads(res.stdout.strip().splitlines()[-1])
+        assert r["measured"] > 5e6, r  # the measurement sees the particles (40000 x >= 240 B)
+        measured.append(r["measured"])
+    assert max(measured) <= r["estimate"] < 2.5 * min(measured), (measured, r["estimate"])
 
 
 def test_error_names_the_largest_count_that_fits(tmp_path_factory):

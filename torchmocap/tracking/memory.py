@@ -18,6 +18,13 @@ The coefficients were measured (growth of the peak resident memory over 4 frames
 160 x 120 scene between N = 20000 and 100000: 3.9 kB per particle with the default preset's
 hand proposal, 0.24 kB without (``paper_exact``); the reference path, chunks of all N: 42 kB)
 and rounded up; ``tests/tracking/test_memory.py`` checks the estimate against a measured peak.
+
+The peak also depends on the C allocator. glibc serves large blocks by ``mmap`` and returns them
+on free, until its dynamic mmap threshold has risen (it rises with every large block freed); from
+then on they come from the heap, which fragments. The same 4 frames of 40000 particles measured
+185 MB with the allocator's defaults, 245 MB on another machine, and 302 MB with every block on the
+heap (``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_`` at 1 GB): :data:`HEAP_SLACK` covers
+the last.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ import torch
 
 from torchmocap.schema import ConfigError
 
-__all__ = ["Q_COPIES", "FK_COPIES", "POINT_NUMBERS", "MEMORY_SHARE", "available_bytes", "step_bytes",
+__all__ = ["Q_COPIES", "FK_COPIES", "POINT_NUMBERS", "HEAP_SLACK", "MEMORY_SHARE", "available_bytes", "step_bytes",
            "check_particles_fit"]
 
 Q_COPIES = 4
@@ -37,6 +44,9 @@ FK_COPIES = 4
 """Copies of the FK frames ``[F, 4, 4, N]`` alive at the peak of one FK (measured 3.4)."""
 POINT_NUMBERS = {"fast": 10, "reference": 12}
 """Numbers (float32) held per edge point of a likelihood chunk, by path (measured about 9 and 8)."""
+HEAP_SLACK = 1.35
+"""Factor on the sum above for the heap's fragmentation (the all-heap peak over the estimate's sum:
+302 / 244 MB, rounded up)."""
 MEMORY_SHARE = 0.8
 """The share of the available memory a run may plan to use (the rest: the system, the images,
 the other processes)."""
@@ -85,7 +95,7 @@ def step_bytes(tracker, n: int | None = None, sequences: int = 1) -> int:
     per_particle = Q_COPIES * s["D"] + (fk if s["hand"] else 0)
     n_chunk = n_all if s["chunk"] <= 0 else min(n_all, s["chunk"])
     per_chunk_particle = fk + s["C"] * s["P"] * POINT_NUMBERS["fast" if s["fast"] else "reference"]
-    return BYTES * (n_all * per_particle + n_chunk * per_chunk_particle)
+    return int(HEAP_SLACK * BYTES * (n_all * per_particle + n_chunk * per_chunk_particle))
 
 
 def check_particles_fit(tracker, available: int | None = None, sequences: int = 1) -> int:
