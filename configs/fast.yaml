@@ -66,7 +66,7 @@ cues:
   sigma_torso_px: 0.3
   torso_band_mm: 250.0
   facing_weight: 0.0
-  hand_matching: labelled
+  hand_matching: either
 filter:
   particles: 1000
   amplification: 1.0

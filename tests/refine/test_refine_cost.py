@@ -273,3 +273,40 @@ def test_linearised_refinement_matches_the_exact_refinement(scene, rescore):
     assert bool((c <= start_cost + 1e-4).all())
     if rescore:
         torch.testing.assert_close(c, exact(q_linear[:, None], evidence, start)[:, 0])
+
+
+def test_hands_as_fitted_labels_each_frame_as_the_estimate_fits_them(scene):
+    """With the hands matched either way (the default), the refinement's evidence takes each
+    frame's hand blobs the way round that fits the filter's estimate, judged here by a float64
+    loop over frames (summed squared distances of the blobs seen); with ``labelled`` (the
+    paper's) the labels stay as the blob search gave them. A refinement from the truth on
+    evidence whose hand labels were exchanged then stays at the truth."""
+    frames = (8, 12, 16, 20)
+    tracker, evidence, truth = _setup(scene, frames=frames)
+    assert bool(evidence.present[:, 1:].all())  # both hands seen on these frames
+    exchange = torch.tensor([True, False, True, False])
+    swapped = evidence.hands_exchanged(exchange)
+    assert torch.equal(swapped.positions_mm[0, 1], evidence.positions_mm[0, 2])
+    assert torch.equal(swapped.positions_mm[1], evidence.positions_mm[1])
+    estimate = truth.clone()
+    estimate[3] = float("nan")  # a frame without an estimate keeps its labels
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    assert tracker.likelihood.hands_either
+    fitted = cost.hands_as_fitted(swapped, estimate)
+    with torch.no_grad():
+        points = tracker.model.blob_points(truth).double()
+    for f in range(len(frames)):
+        pos = swapped.positions_mm[f].double()
+        given = ((points[f, 1:] - pos[1:]) ** 2).sum()
+        other = ((points[f, 1:] - pos[[2, 1]]) ** 2).sum()
+        expect = pos[[0, 2, 1]] if (f != 3 and other < given) else pos
+        assert torch.equal(fitted.positions_mm[f].double(), expect), f
+    assert torch.equal(fitted.positions_mm[:3], evidence.positions_mm[:3])  # back to the search's labels
+    labelled = replace_path(tracker.config, "cues.hand_matching", "labelled")
+    plain = Tracker(labelled, tracker.rig, tracker.model.subject, 30.0)
+    kept = FrameCost(plain.likelihood, plain.model, RefineSettings()).hands_as_fitted(swapped, estimate)
+    assert torch.equal(kept.positions_mm, swapped.positions_mm)
+    # from the truth, on the exchanged labels: the refinement keeps the truth's arms (measured
+    # 8.6 mm; 38 mm when the labels are taken as given, the hands pulled towards each other)
+    q, _ = refine_poses(cost, truth[:3, None], swapped.select(torch.arange(3)), truth[:3])
+    assert _keypoint_error_mm(tracker.model, q, truth[:3]) < 20.0

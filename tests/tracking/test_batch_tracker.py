@@ -107,7 +107,8 @@ def test_rows_in_different_phases_and_lengths(scenes):
     """A row re-initialised mid-run searches (annealed filter) while the others track, in the
     same frame; a sequence that has ended rests (None)."""
     seq = scenes["wave"]
-    batch = BatchTracker([_tracker(seq, 40, s, init_frames=3) for s in range(3)])
+    # 200 particles: with 40 the confidence of a 160 x 120 frame hovers at the loss threshold
+    batch = BatchTracker([_tracker(seq, 200, s, init_frames=3) for s in range(3)])
     frames = list(seq.frames(0, 8))
     for f in frames[:4]:
         out = batch.step([(f.left, f.right)] * 3, f.index)

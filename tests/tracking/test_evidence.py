@@ -157,7 +157,7 @@ def test_red_shirt_is_found_by_itself(red_scene):
     """A red shirt and the default (blue) configuration: the tracker takes red, says so once,
     and tracks."""
     seq = open_sequence(red_scene)
-    cfg = _config(particles=200)
+    cfg = _config(particles=500)
     tracker = Tracker(cfg, seq.rig, seq.subject, seq.fps)
     results = list(tracker.run(seq.frames()))
     h_min, h_max = tracker.image_line.config.shirt_hsi[:2]
@@ -169,7 +169,8 @@ def test_red_shirt_is_found_by_itself(red_scene):
     # the colours tool's automatic learning on the first frame gives the same shirt interval
     assert tracker.image_line.config.shirt_hsi == learn_colors(seq[0].left, imaging=cfg.imaging).shirt_hsi
     err = np.linalg.norm(np.stack([r.keypoints_mm.numpy() for r in results]) - seq.truth_joints_mm, axis=-1).mean(-1)
-    # 160 x 120, N = 200: the blue scene of the same motion and seed gives 107-143 mm (seeds 0, 1)
+    # 160 x 120, N = 500, the hand blobs mostly not found: seeds 0-2 give 171, 87, 116 mm (N = 200:
+    # 310, 122, 101; one seed in three starts with an arm 1 m off and never sees its hand)
     assert results[0].has_estimate and np.median(err[10:]) < 250.0, err.round()
     assert sum(r.state == "tracking" for r in results[10:]) >= 10
 

@@ -1,7 +1,8 @@
 """The front/back switches (tracker.turn_proposal_fraction, cues.facing_weight,
-cues.hand_matching, tracker.facing_*_fraction): off by default and in every preset, round trips
-through a YAML file, bad values refused naming the file and the key, and a tracker built with them
-on has the parts they switch on."""
+tracker.facing_*_fraction): off by default and in every preset; cues.hand_matching: either by
+default and in every preset but paper_exact (labelled, the paper's); round trips through a YAML
+file, bad values refused naming the file and the key, and a tracker built with them on has the
+parts they switch on."""
 
 import pytest
 
@@ -11,17 +12,18 @@ from torchmocap.tracking.tracker import Tracker
 from conftest import REPO
 
 ON = {"tracker": {"turn_proposal_fraction": 0.05, "facing_face_fraction": 0.8, "facing_back_fraction": 0.45},
-      "cues": {"facing_weight": 2.0, "hand_matching": "either"}}
+      "cues": {"facing_weight": 2.0, "hand_matching": "facing"}}
 
 
 @pytest.mark.parametrize("preset", sorted(p.name for p in (REPO / "configs").glob("*.yaml")))
 def test_every_preset_lists_the_switches_off(preset):
     text = (REPO / "configs" / preset).read_text()
-    for key in ("turn_proposal_fraction: 0.0", "facing_weight: 0.0", "hand_matching: labelled",
+    matching = "labelled" if preset == "paper_exact.yaml" else "either"
+    for key in ("turn_proposal_fraction: 0.0", "facing_weight: 0.0", f"hand_matching: {matching}",
                 "facing_face_fraction:", "facing_back_fraction:", "facing_min_radius_px:"):
         assert key in text, (preset, key)
     cfg = load_config(REPO / "configs" / preset)
-    assert (cfg.tracker.turn_proposal_fraction, cfg.cues.facing_weight, cfg.cues.hand_matching) == (0.0, 0.0, "labelled")
+    assert (cfg.tracker.turn_proposal_fraction, cfg.cues.facing_weight, cfg.cues.hand_matching) == (0.0, 0.0, matching)
 
 
 def test_round_trip_with_the_switches_on(tmp_path):
@@ -29,12 +31,16 @@ def test_round_trip_with_the_switches_on(tmp_path):
     assert cfg != TrackConfig()
     save_config(cfg, tmp_path / "c.yaml")
     back = load_config(tmp_path / "c.yaml")
-    assert back == cfg and back.cues.hand_matching == "either" and back.tracker.turn_proposal_fraction == 0.05
+    assert back == cfg and back.cues.hand_matching == "facing" and back.tracker.turn_proposal_fraction == 0.05
     tracker = Tracker(replace_path(cfg, "compute.device", "cpu"), StereoRig.paper_default(dtype=float))
     assert tracker.turn_proposal is not None and tracker.turn_proposal.fraction == 0.05
-    assert tracker.likelihood.hands_either and tracker.likelihood.facing_weight == 2.0
+    assert not tracker.likelihood.hands_either and tracker.likelihood.facing_weight == 2.0
+    assert tracker.likelihood.hands_either_way(-0.5) and not tracker.likelihood.hands_either_way(0.5)
     plain = Tracker(replace_path(TrackConfig(), "compute.device", "cpu"), StereoRig.paper_default(dtype=float))
-    assert plain.turn_proposal is None and not plain.likelihood.hands_either
+    assert plain.turn_proposal is None and plain.likelihood.hands_either
+    exact = Tracker(replace_path(load_config(REPO / "configs" / "paper_exact.yaml"), "compute.device", "cpu"),
+                    StereoRig.paper_default(dtype=float))
+    assert not exact.likelihood.hands_either
 
 
 @pytest.mark.parametrize("data, key", [

@@ -168,13 +168,13 @@ class CueConfig:
     ``facing_back_fraction``). The silhouette does not tell a front view from a back view; the
     face does."""
 
-    hand_matching: str = "labelled"
+    hand_matching: str = "either"
     """Eq. 9's hand blobs: ``labelled`` (the left / right labels as the blob search gives them,
-    the paper's) or ``either`` (per particle, the labelling of the two hands that fits it
-    best, ``cues.facing.log_p_distance_either_hands``; the hand proposal likewise moves each
-    particle's arms onto the blobs labelled as they fit it, ``tracking.turn_proposal``): labels
-    by image side or by the last estimate's facing then do not veto a particle that faces the
-    other way. ``facing``: either way on frames whose facing evidence (``cues.facing_weight``) is
+    the paper's) or ``either`` (the default: per particle, the labelling of the two hands that
+    fits it best, ``cues.facing.log_p_distance_either_hands``; the hand proposal likewise moves
+    each particle's arms onto the blobs labelled as they fit it, ``tracking.turn_proposal``):
+    labels by image side or by the last estimate's facing then do not veto a particle that
+    holds its arms the other way round (a start with crossed arms) or faces the other way. ``facing``: either way on frames whose facing evidence (``cues.facing_weight``) is
     negative (a nape seen), as labelled on the others. Not used by partitioned sampling."""
 
     def __post_init__(self) -> None:

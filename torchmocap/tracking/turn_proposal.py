@@ -110,11 +110,7 @@ def hands_either_way(hand_proposal, model: BodyModel, hands_mm: torch.Tensor, pr
     def propose(q: torch.Tensor) -> torch.Tensor:
         *lead, N, D = q.shape
         flat = q.reshape(-1, D)
-        if model.fk_kind == "fused":
-            points = model.blob_points_from_frames(model.fused_fk.frames_particles_last(flat))
-        else:
-            points = model.blob_points_from_links(model.link_poses(flat))
-        hands = points[:, 1:].reshape(*lead, N, 2, 3).to(q.dtype)  # [..., N, 2, 3]
+        hands = model.blob_points(flat)[:, 1:].reshape(*lead, N, 2, 3).to(q.dtype)  # [..., N, 2, 3]
         seen = present.to(q.device)[..., None, :]
         given = torch.where(seen, torch.linalg.norm(hands - hands_mm.to(q)[..., None, :, :], dim=-1), 0.0).sum(-1)
         swapped = torch.where(exchanged_present.to(q.device)[..., None, :],
