@@ -205,8 +205,7 @@ class BatchTracker:
             propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
             either = lead.likelihood.hands_either_way(facing)  # bool, or [G] per row
             if torch.is_tensor(either) or either:  # each particle's arms onto the blobs that fit it
-                propose = hands_either_way(lead.hand_proposal, lead.model, pos[:, 1:], present[:, 1:], self.generator,
-                                           either)
+                propose = hands_either_way(lead.hand_proposal, pos[:, 1:], present[:, 1:], self.generator, either)
         if lead.root_proposal is not None and torsos is not None and any(t is not None for t in torsos):
             propose = self._root_then(propose, torsos)
         if lead.turn_proposal is not None:  # first, some particles to their depth mirror

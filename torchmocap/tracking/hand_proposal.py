@@ -57,17 +57,23 @@ class HandProposal:
         origins) ``[M, 2, 3]`` (mm). With the fused FK, read from its particle-last frames: the
         same values as ``link_poses`` without gathering, transposing and padding all L links to
         ``[M, L, 4, 4]``."""
+        return self._arm_frames(q, hands=False)[:2]
+
+    def _arm_frames(self, q: torch.Tensor, hands: bool):
+        """``torso_and_shoulders`` of ``q [M, D]`` and, with ``hands``, the model's hand points
+        ``[M, 2, 3]`` (the blob points, ``BodyModel.blob_points``) from the same FK (else None)."""
         if self.model.fk_kind != "fused":
             poses = self.model.link_poses(q)
-            return poses[:, self.pelvis_link, :3, :3], poses[:, self.upper_arm_links, :3, 3]
+            points = self.model.blob_points_from_links(poses)[:, 1:] if hands else None
+            return poses[:, self.pelvis_link, :3, :3], poses[:, self.upper_arm_links, :3, 3], points
         fk = self.model.fused_fk
         T = fk.frames_particles_last(q)  # [F, 3, 4, M]
         R_torso = T[fk.out_index[self.pelvis_link], :, :3].permute(2, 0, 1)  # [M, 3, 3]
         shoulders = T[fk.out_index[self.upper_arm_links], :, 3].permute(2, 0, 1)  # [M, 2, 3]
-        return R_torso, shoulders
+        return R_torso, shoulders, (self.model.blob_points_from_frames(T)[:, 1:] if hands else None)
 
     def __call__(self, q: torch.Tensor, hands_mm: torch.Tensor, present: torch.Tensor,
-                 generator: torch.Generator) -> torch.Tensor:
+                 generator: torch.Generator, either=False) -> torch.Tensor:
         """Particles with some arms moved onto the hand blobs.
 
         Args:
@@ -76,19 +82,33 @@ class HandProposal:
             present: ``[..., 2]`` bool, which blobs were seen (the others move no arm).
             generator: picks the particles (``fraction`` of each arm, independently); on
                 ``q``'s device, as the model (its index tensors are fixed at construction).
+            either: the hands either way (``cues.hand_matching: either``; bool, or ``[...]`` per
+                row of particles): a particle whose hands lie nearer the blobs exchanged (summed
+                distance over the blobs seen) has its left arm moved onto the right-labelled
+                blob and the reverse (``tracking.turn_proposal.hands_either_way``); its hands
+                come from the same FK as its torso.
         Returns:
             ``[..., N, D]``, clamped to the limits.
         """
         *lead, N, D = q.shape
-        R_torso, shoulders = self.torso_and_shoulders(q.reshape(-1, D))
+        use_either = torch.is_tensor(either) or bool(either)
+        R_torso, shoulders, model_hands = self._arm_frames(q.reshape(-1, D), hands=use_either)
         R_torso = R_torso.reshape(*lead, N, 1, 3, 3).expand(*lead, N, 2, 3, 3).to(q.dtype)  # [..., N, 2, 3, 3]
         shoulders = shoulders.reshape(*lead, N, 2, 3).to(q.dtype)  # [..., N, 2, 3]
         arm_q = q[..., self.arm_cols]  # [..., N, 2, 4]
         target = hands_mm.to(q)[..., None, :, :].expand_as(shoulders)
+        seen = present.to(q.device)[..., None, :].expand(*lead, N, 2)  # [..., N, 2]
+        if use_either:
+            model_hands = model_hands.reshape(*lead, N, 2, 3).to(q.dtype)
+            given = torch.where(seen, torch.linalg.norm(model_hands - target, dim=-1), 0.0).sum(-1)
+            swapped = torch.where(seen.flip(-1), torch.linalg.norm(model_hands - target.flip(-2), dim=-1), 0.0).sum(-1)
+            exchange = (swapped < given) & torch.as_tensor(either, device=q.device)[..., None]  # [..., N]
+            target = torch.where(exchange[..., None, None], target.flip(-2), target)
+            seen = torch.where(exchange[..., None], seen.flip(-1), seen)
         solved, reachable = arm_to_point(R_torso, shoulders, target, arm_q, self.sign, self.upper_mm,
                                          self.lower_mm, self.elbow_max, self.reach_margin_mm)
         pick = torch.rand(q.shape[:-1] + (2,), generator=generator, device=q.device) < self.fraction
-        move = pick & reachable & present.to(q.device)[..., None, :]
+        move = pick & reachable & seen
         new = q.clone()
         new[..., self.arm_cols] = torch.where(move[..., None], solved, arm_q)
         return self.model.clamp(new)

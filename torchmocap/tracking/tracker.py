@@ -396,8 +396,8 @@ class Tracker:
         hands = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
         if hands is not None and self.likelihood.hands_either_way(facing) is True:  # labels per particle
             dev = self.model.lower.device
-            hands = hands_either_way(self.hand_proposal, self.model, blobs.positions_mm[1:].to(dev),
-                                     blobs.present[1:].to(dev), self.generator)
+            hands = hands_either_way(self.hand_proposal, blobs.positions_mm[1:].to(dev), blobs.present[1:].to(dev),
+                                     self.generator)
         return chain(turns, roots, hands)
 
     def why_not_started(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> str:

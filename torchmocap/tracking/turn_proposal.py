@@ -89,38 +89,23 @@ class TurnProposal:
         return lambda q: self(q, generator)
 
 
-def hands_either_way(hand_proposal, model: BodyModel, hands_mm: torch.Tensor, present: torch.Tensor,
-                     generator: torch.Generator, allowed=True):
+def hands_either_way(hand_proposal, hands_mm: torch.Tensor, present: torch.Tensor, generator: torch.Generator,
+                     allowed=True):
     """The hand proposal (``tracking.HandProposal``) with the two hand blobs' labels taken per
     particle as they fit it (``cues.hand_matching: either``): a particle whose hands lie nearer
     the blobs exchanged (summed distance over the blobs seen) has its left arm moved onto the
-    right-labelled blob and the reverse, so that the proposal does not undo a turn.
+    right-labelled blob and the reverse, so that the proposal does not undo a turn. One FK of
+    the particles gives their hands, torsos and shoulders (``HandProposal(..., either=)``).
 
     Args:
-        hand_proposal: ``propose(q, hands_mm, present, generator)``.
-        model: the body model (the particles' hand points).
+        hand_proposal: a ``HandProposal``.
         hands_mm: ``[..., 2, 3]`` left and right hand blobs; ``present``: ``[..., 2]`` bool.
         generator: on the particles' device.
         allowed: where the labels may be exchanged (bool, or ``[...]`` per row of particles).
     Returns:
         ``propose(q [..., N, D]) -> [..., N, D]``.
     """
-    exchanged_mm, exchanged_present = hands_mm.flip(-2), present.flip(-1)
-
-    def propose(q: torch.Tensor) -> torch.Tensor:
-        *lead, N, D = q.shape
-        flat = q.reshape(-1, D)
-        hands = model.blob_points(flat)[:, 1:].reshape(*lead, N, 2, 3).to(q.dtype)  # [..., N, 2, 3]
-        seen = present.to(q.device)[..., None, :]
-        given = torch.where(seen, torch.linalg.norm(hands - hands_mm.to(q)[..., None, :, :], dim=-1), 0.0).sum(-1)
-        swapped = torch.where(exchanged_present.to(q.device)[..., None, :],
-                              torch.linalg.norm(hands - exchanged_mm.to(q)[..., None, :, :], dim=-1), 0.0).sum(-1)
-        as_given = hand_proposal(q, hands_mm, present, generator)
-        as_exchanged = hand_proposal(q, exchanged_mm, exchanged_present, generator)
-        allow = torch.as_tensor(allowed, device=q.device)[..., None]  # [..., 1] or []
-        return torch.where(((swapped < given) & allow)[..., None], as_exchanged, as_given)
-
-    return propose
+    return lambda q: hand_proposal(q, hands_mm, present, generator, either=allowed)
 
 
 def chain(*proposals):
