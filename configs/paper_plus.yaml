@@ -6,7 +6,9 @@
 #   (blob_search.skin_background), blobs kept only where they touch the shirt
 #   (blob_search.attached_to_shirt), searched near the estimate (blob_search.local_search),
 #   triangulated from their row ends (blobs.row_edge_disparity), border blobs dropped
-#   (blobs.drop_border_blobs), a bare arm's skin region cut down to its hand (blobs.hands_at_arm_ends);
+#   (blobs.drop_border_blobs), a bare arm's skin region cut down to its hand (blobs.hands_at_arm_ends),
+#   the two hand blobs matched to the hands in whichever order fits each particle
+#   (cues.hand_matching: either; the paper's: labelled);
 # - filter: 40% of the particles per arm moved onto the hand blobs by IK
 #   (tracker.hand_proposal_fraction), 10% of the roots moved onto the shirt region's
 #   triangulated torso band, so the cloud follows a walk (tracker.root_proposal_fraction), an upright prior on the torso (tracker.upright_sigma_rad),

@@ -275,38 +275,44 @@ def test_linearised_refinement_matches_the_exact_refinement(scene, rescore):
         torch.testing.assert_close(c, exact(q_linear[:, None], evidence, start)[:, 0])
 
 
-def test_hands_as_fitted_labels_each_frame_as_the_estimate_fits_them(scene):
-    """With the hands matched either way (the default), the refinement's evidence takes each
-    frame's hand blobs the way round that fits the filter's estimate, judged here by a float64
-    loop over frames (summed squared distances of the blobs seen); with ``labelled`` (the
-    paper's) the labels stay as the blob search gave them. A refinement from the truth on
-    evidence whose hand labels were exchanged then stays at the truth."""
+def test_the_cost_takes_the_hands_either_way_as_the_tracker_does(scene):
+    """With the hands matched either way (the default), the refinement's Eq. 9 is the better of
+    the two labellings per row, by a float64 loop (mean squared distance over the blobs seen);
+    the linearised cost keeps, per row, the labelling that fits its start, so at z = 0 it is the
+    exact cost; with ``labelled`` (the paper's) the labels are the blob search's. A refinement
+    from the truth on evidence whose hand labels were exchanged stays at the truth."""
+    from torchmocap.refine.linear import LinearisedCost
+
     frames = (8, 12, 16, 20)
     tracker, evidence, truth = _setup(scene, frames=frames)
     assert bool(evidence.present[:, 1:].all())  # both hands seen on these frames
-    exchange = torch.tensor([True, False, True, False])
-    swapped = evidence.hands_exchanged(exchange)
+    swapped = evidence.hands_exchanged(torch.tensor([True, False, True, False]))
     assert torch.equal(swapped.positions_mm[0, 1], evidence.positions_mm[0, 2])
     assert torch.equal(swapped.positions_mm[1], evidence.positions_mm[1])
-    estimate = truth.clone()
-    estimate[3] = float("nan")  # a frame without an estimate keeps its labels
-    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
     assert tracker.likelihood.hands_either
-    fitted = cost.hands_as_fitted(swapped, estimate)
+    cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
+    labelled = Tracker(replace_path(tracker.config, "cues.hand_matching", "labelled"), tracker.rig,
+                       tracker.model.subject, 30.0)
+    plain = FrameCost(labelled.likelihood, labelled.model, RefineSettings())
+    q = truth[:, None]  # [F, 1, D]
     with torch.no_grad():
+        either = cost.log_likelihood(q, swapped)[:, 0]
+        as_given = plain.log_likelihood(q, swapped)[:, 0]
         points = tracker.model.blob_points(truth).double()
+    sigma2 = tracker.config.cues.sigma_d_mm ** 2
     for f in range(len(frames)):
         pos = swapped.positions_mm[f].double()
-        given = ((points[f, 1:] - pos[1:]) ** 2).sum()
-        other = ((points[f, 1:] - pos[[2, 1]]) ** 2).sum()
-        expect = pos[[0, 2, 1]] if (f != 3 and other < given) else pos
-        assert torch.equal(fitted.positions_mm[f].double(), expect), f
-    assert torch.equal(fitted.positions_mm[:3], evidence.positions_mm[:3])  # back to the search's labels
-    labelled = replace_path(tracker.config, "cues.hand_matching", "labelled")
-    plain = Tracker(labelled, tracker.rig, tracker.model.subject, 30.0)
-    kept = FrameCost(plain.likelihood, plain.model, RefineSettings()).hands_as_fitted(swapped, estimate)
-    assert torch.equal(kept.positions_mm, swapped.positions_mm)
-    # from the truth, on the exchanged labels: the refinement keeps the truth's arms (measured
-    # 8.6 mm; 38 mm when the labels are taken as given, the hands pulled towards each other)
-    q, _ = refine_poses(cost, truth[:3, None], swapped.select(torch.arange(3)), truth[:3])
-    assert _keypoint_error_mm(tracker.model, q, truth[:3]) < 20.0
+        given = float(((points[f] - pos) ** 2).sum()) / 3
+        other = float(((points[f] - pos[[0, 2, 1]]) ** 2).sum()) / 3
+        # the two costs differ by Eq. 9 alone: the better labelling against the given one
+        assert abs(float(either[f] - as_given[f]) - 0.5 * (given - min(given, other)) / sigma2) < 1e-3, f
+    assert float(either[0] - as_given[0]) > 1.0 and float(either[1] - as_given[1]) == 0.0
+    lin = LinearisedCost(cost, q, swapped, truth)
+    torch.testing.assert_close(lin.value(torch.zeros_like(q)[:, :, None])[..., 0], cost(q, swapped, truth),
+                               rtol=1e-5, atol=1e-4)
+    # from the truth, on the exchanged labels: the refinement keeps the truth's arms; as labelled,
+    # the hands are pulled towards each other's blobs
+    refined, _ = refine_poses(cost, truth[:3, None], swapped.select(torch.arange(3)), truth[:3])
+    pulled, _ = refine_poses(plain, truth[:3, None], swapped.select(torch.arange(3)), truth[:3])
+    assert _keypoint_error_mm(tracker.model, refined, truth[:3]) < 20.0
+    assert _keypoint_error_mm(tracker.model, pulled, truth[:3]) > 25.0

@@ -26,7 +26,6 @@ import torch
 
 from torchmocap.blobs import BlobObservation
 from torchmocap.body import BodyModel
-from torchmocap.cues import log_p_distance_missing
 from torchmocap.imaging import ImageMaps
 from torchmocap.refine.grid_cost import GridLogLikelihood
 from torchmocap.tracking.config import RefineConfig
@@ -117,24 +116,6 @@ class FrameCost:
         blobs = BlobObservation(positions, present, torch.zeros(0), torch.zeros(0))
         fn = self.likelihood.make(evidence.maps, blobs, chunked=False)
         return fn(q.reshape(F * B, D)).reshape(F, B)
-
-    def hands_as_fitted(self, evidence: FrameEvidence, q_est: torch.Tensor) -> FrameEvidence:
-        """With ``cues.hand_matching: either``, the evidence with each frame's hand blobs labelled
-        the way round that fits the estimate ``q_est [F, D]`` (NaN rows: as given), as the
-        filter's Eq. 9 took them; the refinement then keeps that labelling (a switch would need
-        both arms to move across the body, far beyond its steps). Otherwise ``evidence``."""
-        if self.likelihood.hands_either_way(None) is not True:
-            return evidence
-        with torch.no_grad():
-            ok = torch.isfinite(q_est).all(-1)
-            points = self.model.blob_points(torch.nan_to_num(q_est).to(evidence.positions_mm.dtype))[:, None]
-            cfg = self.likelihood.config.cues
-            given = log_p_distance_missing(points, evidence.positions_mm[:, None], evidence.present[:, None],
-                                           cfg.sigma_d_mm, cfg.blob_depth_weight)[:, 0]
-            swapped = evidence.hands_exchanged(torch.ones_like(ok))
-            other = log_p_distance_missing(points, swapped.positions_mm[:, None], swapped.present[:, None],
-                                           cfg.sigma_d_mm, cfg.blob_depth_weight)[:, 0]
-        return evidence.hands_exchanged(ok & (other > given))
 
     def penalties(self, q: torch.Tensor, q_prior: torch.Tensor | None) -> torch.Tensor:
         """``q [..., D]`` -> ``[...]``: the soft joint limits plus, with ``q_prior [..., D]``

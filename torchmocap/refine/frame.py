@@ -65,8 +65,6 @@ def refine_poses(cost: FrameCost, q0: torch.Tensor, evidence: FrameEvidence, q_p
         iterates (the starting poses included), and its cost.
     """
     steps = cost.settings.steps if steps is None else steps
-    if q_prior is not None:
-        evidence = cost.hands_as_fitted(evidence, q_prior)
     with _one_cpu_thread(q0):
         if cost.settings.linearise and cost.grid is not None:  # the default: refine.linearise
             return refine_linearised(cost, q0, evidence, q_prior, steps)

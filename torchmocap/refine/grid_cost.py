@@ -17,8 +17,9 @@ distortion) with no in-place writes, in ~1430 calls and none of those GEMMs:
   ``[F * C, P, B, 2]``, read by one bilinear
   ``grid_sample`` over all frames' maps ``[F * C, 1, H, W]`` (each frame's rows read its own maps)
   and one nearest read of a map of ones for the validity (no gradient);
-- Eq. 2 / Eq. 6 and Eq. 9 are ``cues.log_p_edge_*_grid`` and ``cues.log_p_distance_missing``,
-  the priors ``LikelihoodFactory.log_prior``.
+- Eq. 2 / Eq. 6 are ``cues.log_p_edge_*_grid``, Eq. 9 the tracker's ``LikelihoodFactory.blob_term``
+  (the hands either way where ``cues.hand_matching`` says so), the priors
+  ``LikelihoodFactory.log_prior``.
 
 ``tests/refine/test_refine_cost.py`` keeps its values and gradients equal to the reference path in
 float64. Used by ``FrameCost`` whenever the tracker's likelihood takes the fast path.
@@ -30,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from torchmocap.body.edge_grid import FAR
-from torchmocap.cues import EdgeSums, log_p_distance_missing, log_p_edge_sad_grid, log_p_edge_ssd_grid
+from torchmocap.cues import EdgeSums, log_p_edge_sad_grid, log_p_edge_ssd_grid
 from torchmocap.tracking.likelihood import LikelihoodFactory
 
 __all__ = ["GridLogLikelihood"]
@@ -236,8 +237,8 @@ class GridLogLikelihood:
             edge = log_p_edge_ssd_grid if self.squares else log_p_edge_sad_grid
             log_l = log_l + edge(sums, cfg.sigma_g, cfg.per_camera).view(Fn, B)
         if points is not None:
-            log_l = log_l + log_p_distance_missing(points, positions_mm[:, None].to(q.dtype), present[:, None],
-                                                   cfg.sigma_d_mm, cfg.blob_depth_weight)
+            # Eq. 9 as the tracker takes it: the hands either way per row (cues.hand_matching)
+            log_l = log_l + self.factory.blob_term(points, positions_mm[:, None].to(q.dtype), present[:, None])
         return log_l
 
     def __call__(self, q: torch.Tensor, gradient: torch.Tensor, positions_mm: torch.Tensor,

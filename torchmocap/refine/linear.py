@@ -36,6 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from torchmocap.body.edge_grid import FAR
+from torchmocap.cues import log_p_distance_missing
 from torchmocap.refine.adam import AdamSteps
 from torchmocap.refine.cost import FrameCost, FrameEvidence
 
@@ -137,11 +138,11 @@ class LinearisedCost:
         if points is not None:  # -Eq. 9 = 1/2 sum_i w_i |p_i - c_i|^2, p = p0 + Jp z: a quadratic in z
             points = points.view(Fn, B, 1 + D, 9)
             Jp = ((points[:, :, 1:] - points[:, :, :1]) / h).transpose(2, 3).reshape(Fn * B, 9, D)
-            present = evidence.present.to(q0.dtype)  # [F, 3]
+            blobs, seen = self._blobs_as_fitted(points[:, :, 0].reshape(Fn, B, 3, 3), evidence)  # [F, B, 3, 3], [F, B, 3]
+            present = seen.to(q0.dtype)
             count = present.sum(-1, keepdim=True).clamp(min=1)
-            w = (present[..., None] * k.depth_w / (k.sigma_d2 * count[..., None])).view(Fn, 1, 9)
-            w = w.expand(Fn, B, 9).reshape(Fn * B, 9, 1)
-            r0 = (points[:, :, 0] - evidence.positions_mm.to(q0.dtype).view(Fn, 1, 9)).reshape(Fn * B, 9, 1)
+            w = (present[..., None] * k.depth_w / (k.sigma_d2 * count[..., None])).reshape(Fn * B, 9, 1)
+            r0 = (points[:, :, 0] - blobs.reshape(Fn, B, 9)).reshape(Fn * B, 9, 1)
             WJ = w * Jp  # [F * B, 9, D]
             self.A_dist = Jp.transpose(1, 2) @ WJ
             self.b_dist = (r0.transpose(1, 2) @ WJ)[:, 0]
@@ -197,6 +198,25 @@ class LinearisedCost:
             Fn, C = self.dims[:2]
             count = count.view(Fn, C, 1, 1, -1).sum(1, keepdim=True).expand(Fn, C, 1, 1, -1).reshape(count.shape)
         return valid, count
+
+    def _blobs_as_fitted(self, points0: torch.Tensor, evidence: FrameEvidence) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each row's blobs ``[F, B, 3, 3]`` and their presence ``[F, B, 3]``, the two hands in the
+        order that fits the row's start ``points0 [F, B, 3, 3]`` when the tracker takes them
+        either way (``cues.hand_matching``; ``GridLogLikelihood``'s Eq. 9 takes the better of the
+        two): the linearised Eq. 9 keeps the start's order through the steps."""
+        Fn, B = points0.shape[:2]
+        positions = evidence.positions_mm.to(points0.dtype)[:, None].expand(Fn, B, 3, 3)
+        present = evidence.present[:, None].expand(Fn, B, 3)
+        if self.cost.likelihood.hands_either_way(None) is not True:
+            return positions, present
+        cues = self.cost.likelihood.config.cues
+        swap = [0, 2, 1]
+        given = log_p_distance_missing(points0, positions, present, cues.sigma_d_mm, cues.blob_depth_weight)
+        other = log_p_distance_missing(points0, positions[..., swap, :], present[..., swap], cues.sigma_d_mm,
+                                       cues.blob_depth_weight)
+        exchange = other > given  # [F, B]: ties as given, as log_p_distance_either_hands' maximum
+        return (torch.where(exchange[..., None, None], positions[..., swap, :], positions),
+                torch.where(exchange[..., None], present[..., swap], present))
 
     @torch.no_grad()
     def value(self, z: torch.Tensor) -> torch.Tensor:

@@ -100,7 +100,7 @@ def refine_trajectory(cost: FrameCost, q: torch.Tensor, evidence: FrameEvidence,
     start = torch.from_numpy(smooth_trajectory(q.cpu().numpy(), noise.cpu().double().numpy(),
                                                accel.cpu().double().numpy(), s.smooth_closeness)).to(q)
     rows = valid.nonzero()[:, 0]  # once, before the loop
-    seen = cost.hands_as_fitted(evidence.select(rows), q[rows])
+    seen = evidence.select(rows)
     prior = q[rows]
     z = torch.zeros_like(start)
     adam = AdamSteps(z, s.step_sigmas)

@@ -7,9 +7,7 @@ Where memory grows with the number of particles N (float32, 4 bytes a number):
 - the particles ``q [N, D]`` and their copies in a filter step (propagated, noise, proposal,
   resampled, clamped): about ``Q_COPIES`` x N x D numbers;
 - the hand proposal's forward kinematics of every particle at once (``HandProposal``; the FK
-  frames ``[F, 4, 4, N]`` and the products that build them): about ``FK_COPIES`` x N x F x 16,
-  1.5 times that with the hands matched either way (``cues.hand_matching: either``, the default: the
-  proposal for both labellings);
+  frames ``[F, 4, 4, N]`` and the products that build them): about ``FK_COPIES`` x N x F x 16;
 - the likelihood, evaluated in chunks of n = min(N, chunk) particles
   (``compute.fast_chunk_points`` / ``compute.chunk_particles``): per particle of a chunk its FK
   frames (as above) and its edge points of every camera ``[n, C, P, 2]`` with their values,
@@ -24,9 +22,9 @@ and rounded up; ``tests/tracking/test_memory.py`` checks the estimate against a 
 The peak also depends on the C allocator. glibc serves large blocks by ``mmap`` and returns them
 on free, until its dynamic mmap threshold has risen (it rises with every large block freed); from
 then on they come from the heap, which fragments. The same 4 frames of 40000 particles (the
-default preset) measured 179-258 MB with the allocator's defaults, from run to run, and 311-370 MB
-with every block on the heap (``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_`` at 1 GB):
-:data:`HEAP_SLACK` covers the last.
+default preset) measured 179-258 MB with the allocator's defaults, from run to run, and up to
+302 MB with every block on the heap (``MALLOC_MMAP_THRESHOLD_`` and ``MALLOC_TRIM_THRESHOLD_`` at
+1 GB): :data:`HEAP_SLACK` covers the last.
 """
 
 from __future__ import annotations
@@ -46,9 +44,9 @@ FK_COPIES = 4
 """Copies of the FK frames ``[F, 4, 4, N]`` alive at the peak of one FK (measured 3.4)."""
 POINT_NUMBERS = {"fast": 10, "reference": 12}
 """Numbers (float32) held per edge point of a likelihood chunk, by path (measured about 9 and 8)."""
-HEAP_SLACK = 1.35
-"""Factor on the sum above for the heap's fragmentation (measured before the hands were matched
-either way: the all-heap peak over the sum, 302 / 244 MB, rounded up)."""
+HEAP_SLACK = 1.45
+"""Factor on the sum above for the heap's fragmentation (the all-heap peak over the sum, 302 / 244
+MB = 1.24, with a margin: the peak varies 1.5x from run to run)."""
 MEMORY_SHARE = 0.8
 """The share of the available memory a run may plan to use (the rest: the system, the images,
 the other processes)."""
@@ -80,7 +78,7 @@ def _shape(tracker) -> dict:
     chunk = lik.fast_chunk() if fast else tracker.config.compute.chunk_particles
     return dict(D=tracker.model.D, F=int(len(tracker.model.fused_fk.parent)), C=len(tracker.rig.cameras),
                 P=int(tracker.sampler.num_points), fast=fast, chunk=int(chunk),
-                hand=tracker.hand_proposal is not None, either=bool(tracker.likelihood.hands_either))
+                hand=tracker.hand_proposal is not None)
 
 
 def step_bytes(tracker, n: int | None = None, sequences: int = 1) -> int:
@@ -94,10 +92,7 @@ def step_bytes(tracker, n: int | None = None, sequences: int = 1) -> int:
     s = _shape(tracker)
     n_all = (tracker.N if n is None else int(n)) * int(sequences)
     fk = FK_COPIES * s["F"] * 16
-    # the hand proposal with the hands either way (cues.hand_matching): the proposal for both
-    # labellings and the FK of every particle's hands to choose between them
-    hand_fk = fk * (1.5 if s["either"] else 1) if s["hand"] else 0
-    per_particle = Q_COPIES * s["D"] + hand_fk
+    per_particle = Q_COPIES * s["D"] + (fk if s["hand"] else 0)
     n_chunk = n_all if s["chunk"] <= 0 else min(n_all, s["chunk"])
     per_chunk_particle = fk + s["C"] * s["P"] * POINT_NUMBERS["fast" if s["fast"] else "reference"]
     return int(HEAP_SLACK * BYTES * (n_all * per_particle + n_chunk * per_chunk_particle))
