@@ -45,8 +45,11 @@ FK_COPIES = 4
 POINT_NUMBERS = {"fast": 10, "reference": 12}
 """Numbers (float32) held per edge point of a likelihood chunk, by path (measured about 9 and 8)."""
 HEAP_SLACK = 1.45
-"""Factor on the sum above for the heap's fragmentation (the all-heap peak over the sum, 302 / 244
-MB = 1.24, with a margin: the peak varies 1.5x from run to run)."""
+"""Factor on the per-particle term above (the particles' copies and the hand proposal's FK, the
+large blocks) for the heap's fragmentation: the all-heap peak over the estimate's sum was
+302 / 244 MB = 1.24 on the default preset, with a margin (the peak varies 1.5x from run to run);
+the ``paper_exact`` preset, without the hand proposal, measured 33-43 MB whatever the allocator
+did."""
 MEMORY_SHARE = 0.8
 """The share of the available memory a run may plan to use (the rest: the system, the images,
 the other processes)."""
@@ -95,7 +98,7 @@ def step_bytes(tracker, n: int | None = None, sequences: int = 1) -> int:
     per_particle = Q_COPIES * s["D"] + (fk if s["hand"] else 0)
     n_chunk = n_all if s["chunk"] <= 0 else min(n_all, s["chunk"])
     per_chunk_particle = fk + s["C"] * s["P"] * POINT_NUMBERS["fast" if s["fast"] else "reference"]
-    return int(HEAP_SLACK * BYTES * (n_all * per_particle + n_chunk * per_chunk_particle))
+    return int(BYTES * (HEAP_SLACK * n_all * per_particle + n_chunk * per_chunk_particle))
 
 
 def check_particles_fit(tracker, available: int | None = None, sequences: int = 1) -> int:
