@@ -103,7 +103,6 @@ def test_fast_path_equals_the_reference_path_with_the_facing_cue_and_either_hand
 
 def test_the_hand_proposal_either_way_moves_each_arm_onto_the_blob_that_fits_it():
     from torchmocap.tracking.hand_proposal import HandProposal
-    from torchmocap.tracking.turn_proposal import hands_either_way
 
     model = BodyModel()
     q = model.rest_pose[None].clone()
@@ -118,7 +117,7 @@ def test_the_hand_proposal_either_way_moves_each_arm_onto_the_blob_that_fits_it(
     hands = shoulders + (kp[hand_rows] - shoulders) * (5.0 / 6.0)
     present = torch.tensor([True, True])
     hp = HandProposal(model, fraction=1.0)
-    moved = hands_either_way(hp, hands, present, torch.Generator().manual_seed(0))(both)
+    moved = hp(both, hands, present, torch.Generator().manual_seed(0), either=True)
     after = model.keypoints(moved)[:, hand_rows]  # [2 particles, 2 hands, 3]
     # the particle: left hand on the left blob; its mirror: left hand on the right blob
     torch.testing.assert_close(after[0], hands, atol=2.0, rtol=0)

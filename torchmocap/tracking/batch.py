@@ -45,7 +45,7 @@ from torchmocap.filters import StepResult
 from torchmocap.imaging import ImageMaps
 from torchmocap.schema import ConfigError
 from torchmocap.tracking.tracker import STAGES, FrameResult, Tracker
-from torchmocap.tracking.turn_proposal import chain, hands_either_way
+from torchmocap.tracking.turn_proposal import chain
 
 __all__ = ["BatchTracker", "batch_key"]
 
@@ -202,10 +202,8 @@ class BatchTracker:
         propose = None
         if lead.hand_proposal is not None:  # each row's arms toward its own hand blobs
             rows_blobs = BlobObservation(pos, present, torch.zeros(0), torch.zeros(0))
-            propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator)
-            either = lead.likelihood.hands_either_way(facing)  # bool, or [G] per row
-            if torch.is_tensor(either) or either:  # each particle's arms onto the blobs that fit it
-                propose = hands_either_way(lead.hand_proposal, pos[:, 1:], present[:, 1:], self.generator, either)
+            # the hands either way (bool, or [G] per row): each particle's arms onto the blobs that fit it
+            propose = lead.hand_proposal.for_blobs(rows_blobs, self.generator, lead.likelihood.hands_either_way(facing))
         if lead.root_proposal is not None and torsos is not None and any(t is not None for t in torsos):
             propose = self._root_then(propose, torsos)
         if lead.turn_proposal is not None:  # first, some particles to their depth mirror

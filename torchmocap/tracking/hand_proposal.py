@@ -85,8 +85,8 @@ class HandProposal:
             either: the hands either way (``cues.hand_matching: either``; bool, or ``[...]`` per
                 row of particles): a particle whose hands lie nearer the blobs exchanged (summed
                 distance over the blobs seen) has its left arm moved onto the right-labelled
-                blob and the reverse (``tracking.turn_proposal.hands_either_way``); its hands
-                come from the same FK as its torso.
+                blob and the reverse, so that the proposal does not undo a turn or hold crossed
+                arms the wrong way round; its hands come from the same FK as its torso.
         Returns:
             ``[..., N, D]``, clamped to the limits.
         """
@@ -113,8 +113,9 @@ class HandProposal:
         new[..., self.arm_cols] = torch.where(move[..., None], solved, arm_q)
         return self.model.clamp(new)
 
-    def for_blobs(self, blobs: BlobObservation, generator: torch.Generator):
-        """The filter's ``propose`` callable for one frame's blobs (rows 1, 2: the hands)."""
+    def for_blobs(self, blobs: BlobObservation, generator: torch.Generator, either=False):
+        """The filter's ``propose`` callable for one frame's blobs (rows 1, 2: the hands), the
+        hands either way where ``either`` says (see ``__call__``)."""
         hands = blobs.positions_mm[..., 1:, :].to(self.model.lower.device)
         present = blobs.present[..., 1:].to(self.model.lower.device)
-        return lambda q: self(q, hands, present, generator)
+        return lambda q: self(q, hands, present, generator, either)

@@ -53,7 +53,7 @@ from torchmocap.tracking.initialiser import Initialiser
 from torchmocap.tracking.likelihood import LikelihoodFactory, torso_band_height_mm
 from torchmocap.tracking.root_proposal import RootProposal
 from torchmocap.tracking.state import TrackState
-from torchmocap.tracking.turn_proposal import TurnProposal, chain, hands_either_way
+from torchmocap.tracking.turn_proposal import TurnProposal, chain
 
 __all__ = ["FrameResult", "STAGES", "Tracker"]
 
@@ -393,11 +393,8 @@ class Tracker:
         turns = None if self.turn_proposal is None else self.turn_proposal.for_frame(self.generator)
         roots = None if self.root_proposal is None or torso is None else \
             self.root_proposal.for_shirt(torso, self.likelihood.torso_sigma_mm(torso), self.generator)
-        hands = None if self.hand_proposal is None else self.hand_proposal.for_blobs(blobs, self.generator)
-        if hands is not None and self.likelihood.hands_either_way(facing) is True:  # labels per particle
-            dev = self.model.lower.device
-            hands = hands_either_way(self.hand_proposal, blobs.positions_mm[1:].to(dev), blobs.present[1:].to(dev),
-                                     self.generator)
+        hands = None if self.hand_proposal is None else \
+            self.hand_proposal.for_blobs(blobs, self.generator, self.likelihood.hands_either_way(facing))
         return chain(turns, roots, hands)
 
     def why_not_started(self, blobs: BlobObservation, shirt: ShirtAnchor | None) -> str:

@@ -26,7 +26,7 @@ import torch
 
 from torchmocap.body import BodyModel
 
-__all__ = ["TurnProposal", "chain", "depth_mirror_columns", "hands_either_way"]
+__all__ = ["TurnProposal", "chain", "depth_mirror_columns"]
 
 
 def depth_mirror_columns(dof_names: list[str]) -> tuple[torch.Tensor, torch.Tensor, int]:
@@ -87,25 +87,6 @@ class TurnProposal:
     def for_frame(self, generator: torch.Generator):
         """The filter's ``propose`` callable for one frame."""
         return lambda q: self(q, generator)
-
-
-def hands_either_way(hand_proposal, hands_mm: torch.Tensor, present: torch.Tensor, generator: torch.Generator,
-                     allowed=True):
-    """The hand proposal (``tracking.HandProposal``) with the two hand blobs' labels taken per
-    particle as they fit it (``cues.hand_matching: either``): a particle whose hands lie nearer
-    the blobs exchanged (summed distance over the blobs seen) has its left arm moved onto the
-    right-labelled blob and the reverse, so that the proposal does not undo a turn. One FK of
-    the particles gives their hands, torsos and shoulders (``HandProposal(..., either=)``).
-
-    Args:
-        hand_proposal: a ``HandProposal``.
-        hands_mm: ``[..., 2, 3]`` left and right hand blobs; ``present``: ``[..., 2]`` bool.
-        generator: on the particles' device.
-        allowed: where the labels may be exchanged (bool, or ``[...]`` per row of particles).
-    Returns:
-        ``propose(q [..., N, D]) -> [..., N, D]``.
-    """
-    return lambda q: hand_proposal(q, hands_mm, present, generator, either=allowed)
 
 
 def chain(*proposals):
