@@ -286,9 +286,10 @@ def test_the_cost_takes_the_hands_either_way_as_the_tracker_does(scene):
     frames = (8, 12, 16, 20)
     tracker, evidence, truth = _setup(scene, frames=frames)
     assert bool(evidence.present[:, 1:].all())  # both hands seen on these frames
-    swapped = evidence.hands_exchanged(torch.tensor([True, False, True, False]))
-    assert torch.equal(swapped.positions_mm[0, 1], evidence.positions_mm[0, 2])
-    assert torch.equal(swapped.positions_mm[1], evidence.positions_mm[1])
+    exchange = torch.tensor([True, False, True, False])
+    swapped = FrameEvidence(evidence.maps,
+                            torch.where(exchange[:, None, None], evidence.positions_mm[:, [0, 2, 1]], evidence.positions_mm),
+                            torch.where(exchange[:, None], evidence.present[:, [0, 2, 1]], evidence.present))
     assert tracker.likelihood.hands_either
     cost = FrameCost(tracker.likelihood, tracker.model, RefineSettings())
     labelled = Tracker(replace_path(tracker.config, "cues.hand_matching", "labelled"), tracker.rig,
@@ -298,7 +299,7 @@ def test_the_cost_takes_the_hands_either_way_as_the_tracker_does(scene):
     with torch.no_grad():
         either = cost.log_likelihood(q, swapped)[:, 0]
         as_given = plain.log_likelihood(q, swapped)[:, 0]
-        points = tracker.model.blob_points(truth).double()
+        points = tracker.model.blob_points_from_links(tracker.model.link_poses(truth)).double()
     sigma2 = tracker.config.cues.sigma_d_mm ** 2
     for f in range(len(frames)):
         pos = swapped.positions_mm[f].double()

@@ -118,12 +118,6 @@ class BodyModel(torch.nn.Module):
         points = rotate_particles_last(T[:, :, :3], self.blob_offset[:, None])[:, 0] + T[:, :, 3]  # [3, 3, N]
         return points.permute(2, 0, 1)
 
-    def blob_points(self, q: torch.Tensor) -> torch.Tensor:
-        """``q [N, D]`` -> ``[N, 3, 3]`` the face and hand blob points (mm), by the model's FK."""
-        if self.fk_kind == "fused":
-            return self.blob_points_from_frames(self.fused_fk.frames_particles_last(q))
-        return self.blob_points_from_links(self.link_poses(q))
-
     def forward(self, q: torch.Tensor) -> BodyPose:
         """``q [N, D]`` (rad, root translation mm) -> ``BodyPose``. Does not clamp."""
         poses = self.link_poses(q)

@@ -71,14 +71,6 @@ class FrameEvidence:
         maps = ImageMaps(*(x.to(dtype) for x in (self.maps.gradient, self.maps.shirt, self.maps.skin)))
         return FrameEvidence(maps, self.positions_mm.to(dtype), self.present)
 
-    def hands_exchanged(self, where: torch.Tensor) -> "FrameEvidence":
-        """The evidence with the two hand blobs' labels exchanged on the frames ``where [F]`` (bool)."""
-        swap = [0, 2, 1]
-        w = where.to(self.present.device)
-        positions = torch.where(w[:, None, None], self.positions_mm[:, swap], self.positions_mm)
-        present = torch.where(w[:, None], self.present[:, swap], self.present)
-        return FrameEvidence(self.maps, positions, present)
-
     def select(self, index: torch.Tensor) -> "FrameEvidence":
         """The frames ``index [F']`` (long)."""
         maps = ImageMaps(*(x[index] for x in (self.maps.gradient, self.maps.shirt, self.maps.skin)))

@@ -207,7 +207,7 @@ class LinearisedCost:
         Fn, B = points0.shape[:2]
         positions = evidence.positions_mm.to(points0.dtype)[:, None].expand(Fn, B, 3, 3)
         present = evidence.present[:, None].expand(Fn, B, 3)
-        if self.cost.likelihood.hands_either_way(None) is not True:
+        if not self.cost.likelihood.hands_either:  # as GridLogLikelihood's blob_term
             return positions, present
         cues = self.cost.likelihood.config.cues
         swap = [0, 2, 1]
