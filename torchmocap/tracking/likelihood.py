@@ -170,11 +170,10 @@ class LikelihoodFactory:
         ``[N]``; None: ``cues.hand_matching: either``), else as labelled."""
         cfg = self.config.cues
         either = self.hands_either if either is None else either
-        labelled = log_p_distance_missing(model_points, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
-        if not torch.is_tensor(either) and not either:
-            return labelled
-        best = log_p_distance_either_hands(model_points, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
-        return torch.where(either, best, labelled) if torch.is_tensor(either) else best
+        args = (model_points, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
+        if not torch.is_tensor(either):  # one labelling for all: compute only that one
+            return log_p_distance_either_hands(*args) if either else log_p_distance_missing(*args)
+        return torch.where(either, log_p_distance_either_hands(*args), log_p_distance_missing(*args))
 
     def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor,
                    torso: ShirtDepth | None = None, pose=None) -> CueInputs:
