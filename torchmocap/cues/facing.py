@@ -22,7 +22,11 @@ import torch
 
 from torchmocap.cues.distance import log_p_distance_missing
 
-__all__ = ["facing_towards_camera", "log_p_facing", "log_p_distance_either_hands"]
+__all__ = ["HANDS_EXCHANGED", "facing_towards_camera", "log_p_facing", "log_p_distance_both_ways",
+           "log_p_distance_either_hands"]
+
+HANDS_EXCHANGED = [0, 2, 1]
+"""The blob rows (face, left hand, right hand) with the two hands exchanged."""
 
 
 def facing_towards_camera(forward: torch.Tensor, head_mm: torch.Tensor) -> torch.Tensor:
@@ -53,6 +57,18 @@ def log_p_facing(facing: torch.Tensor, evidence, weight: float) -> torch.Tensor:
     return facing * (evidence * weight)
 
 
+def log_p_distance_both_ways(model_points_mm: torch.Tensor, blob_positions_mm: torch.Tensor, present: torch.Tensor,
+                             sigma_d_mm: float, depth_weight: float = 1.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 9 (``log_p_distance_missing``) with the blob rows as given and with the two hand rows
+    exchanged (positions and presence): ``(given, exchanged)``, each ``[..., N]``; shapes as
+    :func:`log_p_distance_either_hands`."""
+    swap = HANDS_EXCHANGED
+    given = log_p_distance_missing(model_points_mm, blob_positions_mm, present, sigma_d_mm, depth_weight)
+    exchanged = log_p_distance_missing(model_points_mm, blob_positions_mm[..., swap, :], present[..., swap],
+                                       sigma_d_mm, depth_weight)
+    return given, exchanged
+
+
 def log_p_distance_either_hands(model_points_mm: torch.Tensor, blob_positions_mm: torch.Tensor,
                                 present: torch.Tensor, sigma_d_mm: float, depth_weight: float = 1.0) -> torch.Tensor:
     """Eq. 9 (``log_p_distance_missing``) with the two hand blobs' labels taken per particle as
@@ -67,8 +83,5 @@ def log_p_distance_either_hands(model_points_mm: torch.Tensor, blob_positions_mm
     Returns:
         ``[..., N]``.
     """
-    swap = [0, 2, 1]
-    given = log_p_distance_missing(model_points_mm, blob_positions_mm, present, sigma_d_mm, depth_weight)
-    exchanged = log_p_distance_missing(model_points_mm, blob_positions_mm[..., swap, :], present[..., swap],
-                                       sigma_d_mm, depth_weight)
-    return torch.maximum(given, exchanged)
+    return torch.maximum(*log_p_distance_both_ways(model_points_mm, blob_positions_mm, present, sigma_d_mm,
+                                                   depth_weight))

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from torchmocap.body.edge_grid import FAR
-from torchmocap.cues import log_p_distance_missing
+from torchmocap.cues.facing import HANDS_EXCHANGED, log_p_distance_both_ways
 from torchmocap.refine.adam import AdamSteps
 from torchmocap.refine.cost import FrameCost, FrameEvidence
 
@@ -210,10 +210,8 @@ class LinearisedCost:
         if not self.cost.likelihood.hands_either:  # as GridLogLikelihood's blob_term
             return positions, present
         cues = self.cost.likelihood.config.cues
-        swap = [0, 2, 1]
-        given = log_p_distance_missing(points0, positions, present, cues.sigma_d_mm, cues.blob_depth_weight)
-        other = log_p_distance_missing(points0, positions[..., swap, :], present[..., swap], cues.sigma_d_mm,
-                                       cues.blob_depth_weight)
+        swap = HANDS_EXCHANGED
+        given, other = log_p_distance_both_ways(points0, positions, present, cues.sigma_d_mm, cues.blob_depth_weight)
         exchange = other > given  # [F, B]: ties as given, as log_p_distance_either_hands' maximum
         return (torch.where(exchange[..., None, None], positions[..., swap, :], positions),
                 torch.where(exchange[..., None], present[..., swap], present))
