@@ -45,7 +45,7 @@ def term_costs(tracker: Tracker, q: torch.Tensor, evidence: FrameEvidence) -> di
         if not terms:
             return torch.zeros_like(total)
         cfg = replace_path(tracker.config, "cues.likelihood", "+".join(terms))
-        one = Tracker(cfg, tracker.rig, tracker.model.subject, 30.0)
+        one = Tracker(cfg, tracker.rig, tracker.model.subject, tracker.fps)
         with torch.no_grad():
             return -FrameCost(one.likelihood, one.model, RefineSettings()).log_likelihood(q, evidence) - prior
 
