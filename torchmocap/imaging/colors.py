@@ -3,7 +3,10 @@
 ``learn_colors(rgb) -> LearnedColors`` learns both (``python -m torchmocap.colors`` is its
 command line); ``learn_skin_for_shirt(rgb, shirt_hsi)`` learns the skin with a given shirt
 interval, and ``shirt_candidates(rgb)`` both for each candidate shirt region (the tracker's
-start-up, which keeps the one that shows a person).
+start-up, which keeps the one that shows a person). Each takes optional ``depth_edges [H, W]``
+(bool, ``blobs.depth_edges``): pixels where the stereo depth jumps, removed from every colour
+region before its connected regions are taken, so a shirt and clutter of its colour behind it
+are two regions, not one.
 
 How the samples are chosen (pixel coordinates: x = column, y = row; boxes end-exclusive):
 
@@ -79,6 +82,11 @@ def _central_window(shape) -> np.ndarray:
     return win
 
 
+def _apart(mask: np.ndarray, depth_edges: np.ndarray | None) -> np.ndarray:
+    """``mask`` without the ``depth_edges`` pixels (None: unchanged)."""
+    return mask if depth_edges is None else mask & ~depth_edges
+
+
 def _largest_central_region(mask: np.ndarray, window: np.ndarray) -> tuple[np.ndarray, int]:
     """(region mask, its pixel count inside the window) of the region with most window pixels."""
     n, labels, _, _ = _components(mask)
@@ -90,12 +98,12 @@ def _largest_central_region(mask: np.ndarray, window: np.ndarray) -> tuple[np.nd
     return labels == best, int(inside[best])
 
 
-def learn_shirt(hsi: np.ndarray, box=None) -> tuple[tuple, np.ndarray, str]:
+def learn_shirt(hsi: np.ndarray, box=None, depth_edges=None) -> tuple[tuple, np.ndarray, str]:
     """(shirt interval, sample mask [H, W], "box"/"auto") from an HSI frame ``[H, W, 3]``."""
     if box is not None:
         samples = _box_samples(hsi, box, "--shirt-box", hsi[..., 1] >= 0.15)
         return interval_from_samples(hsi[samples]), samples, "box"
-    regions = _shirt_regions(hsi)
+    regions = _shirt_regions(hsi, depth_edges)
     best, best_score = regions[0] if regions else (None, 0)
     min_px = max(20, int(0.005 * hsi[..., 0].size))
     if best is None or best.sum() < min_px:
@@ -104,7 +112,7 @@ def learn_shirt(hsi: np.ndarray, box=None) -> tuple[tuple, np.ndarray, str]:
     return interval_from_samples(hsi[best]), best, "auto"
 
 
-def _shirt_regions(hsi: np.ndarray) -> list[tuple[np.ndarray, int]]:
+def _shirt_regions(hsi: np.ndarray, depth_edges=None) -> list[tuple[np.ndarray, int]]:
     """The automatic shirt samples of each of the 4 highest hue peaks of the central window's
     saturated pixels (see the module docstring): ``(region mask [H, W], its pixels inside the
     window)``, the most pixels first (ties: the higher peak first). Raises ``ColorError`` when
@@ -116,12 +124,13 @@ def _shirt_regions(hsi: np.ndarray) -> list[tuple[np.ndarray, int]]:
     if not peaks:
         raise ColorError("no saturated colour in the central part of the image: is the shirt coloured and "
                          "in view? (or give --shirt-box)")
+    saturated = _apart(saturated, depth_edges)
     regions = [_largest_central_region(saturated & (np.abs(_hue_distance(h, p)) <= 25.0), window) for p in peaks]
     regions = [r for r in regions if r[1] > 0]
     return sorted(regions, key=lambda r: -r[1])  # stable: ties keep the higher peak first
 
 
-def shirt_candidates(rgb: np.ndarray, imaging=None) -> list[LearnedColors]:
+def shirt_candidates(rgb: np.ndarray, imaging=None, depth_edges=None) -> list[LearnedColors]:
     """The automatic learning (both intervals) for each candidate shirt region of
     ``rgb [H, W, 3]`` (uint8 RGB): the regions of the 4 highest hue peaks (``_shirt_regions``),
     the largest first; candidates whose region is too small, or beside which no skin is found,
@@ -130,13 +139,13 @@ def shirt_candidates(rgb: np.ndarray, imaging=None) -> list[LearnedColors]:
     hsi = frame_hsi(rgb, imaging)
     min_px = max(20, int(0.005 * hsi[..., 0].size))
     out, reasons = [], []
-    for region, score in _shirt_regions(hsi):
+    for region, score in _shirt_regions(hsi, depth_edges):
         if region.sum() < min_px:
             reasons.append(f"the saturated colour region in the centre has only {score} pixels (need {min_px})")
             continue
         try:
             shirt_iv = interval_from_samples(hsi[region])
-            shirt_mask = _central_region_of(_in(hsi, shirt_iv), region)
+            shirt_mask = _central_region_of(_apart(_in(hsi, shirt_iv), depth_edges), region)
             skin_iv, skin_samples, _ = learn_skin(hsi, shirt_mask)
         except ColorError as exc:
             reasons.append(str(exc))
@@ -147,22 +156,23 @@ def shirt_candidates(rgb: np.ndarray, imaging=None) -> list[LearnedColors]:
     return out
 
 
-def learn_colors(rgb: np.ndarray, shirt_box=None, skin_box=None, imaging=None) -> LearnedColors:
+def learn_colors(rgb: np.ndarray, shirt_box=None, skin_box=None, imaging=None, depth_edges=None) -> LearnedColors:
     """Learn both intervals from one ``[H, W, 3]`` uint8 RGB image (see the module docstring)."""
     hsi = frame_hsi(rgb, imaging)
-    shirt_iv, shirt_samples, shirt_how = learn_shirt(hsi, shirt_box)
-    shirt_mask = _in(hsi, shirt_iv)
+    shirt_iv, shirt_samples, shirt_how = learn_shirt(hsi, shirt_box, depth_edges)
+    shirt_mask = _apart(_in(hsi, shirt_iv), depth_edges)
     shirt_mask = _central_region_of(shirt_mask, shirt_samples)  # the subject's shirt, not look-alikes
     skin_iv, skin_samples, skin_how = learn_skin(hsi, shirt_mask, skin_box)
     return LearnedColors(shirt_iv, skin_iv, shirt_samples, skin_samples, shirt_how, skin_how)
 
 
-def learn_skin_for_shirt(rgb: np.ndarray, shirt_hsi, imaging=None) -> tuple:
+def learn_skin_for_shirt(rgb: np.ndarray, shirt_hsi, imaging=None, depth_edges=None) -> tuple:
     """The skin interval learned from ``rgb [H, W, 3]`` with the shirt located by a *given*
     ``shirt_hsi`` interval (the tracker's start-up: the shirt colour is configured, the skin and
     lighting are learned). Raises ``ColorError`` when no usable skin is found."""
     hsi = frame_hsi(rgb, imaging)
-    shirt_mask, count = _largest_central_region(_in(hsi, tuple(shirt_hsi)), _central_window(hsi.shape[:2]))
+    shirt_mask, count = _largest_central_region(_apart(_in(hsi, tuple(shirt_hsi)), depth_edges),
+                                                _central_window(hsi.shape[:2]))
     if count == 0:
         raise ColorError("no region of the configured shirt colour in the middle of the image")
     return learn_skin(hsi, shirt_mask)[0]

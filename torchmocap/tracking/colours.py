@@ -1,7 +1,8 @@
 """The shirt and skin colours of a sequence, learned from its first frames.
 
-``learn_image_line(left, right, imaging, rig, subject, tracker)`` returns an image line whose
-intervals show the person, and a note saying which colour it took. In order of preference:
+``learn_image_line(left, right, imaging, person_problem, depth_edges)`` returns an image line
+whose intervals show the person, and a note saying which colour it took. The candidates, in order
+of preference:
 
 1. the automatic learning (``imaging.colors.learn_colors``) when its shirt hue lies in the
    configured shirt interval;
@@ -17,7 +18,10 @@ triangulates behind the cameras, and shows a person by the same test once the tw
 swapped, says the images are swapped (``CamerasSwapped``: a shirt-coloured region matched to
 another region of the other image, in clutter, triangulates behind the cameras too, but its
 swapped images show nobody); none left raises ``ShirtNotFound``, whose message names the
-colours tool.
+colours tool. With the pair's depth edges (``tracker.init_depth_jump_px`` > 0)
+(``blobs.depth_edges``) every shirt region, the one the skin is learned beside included, stops
+where the depth jumps: in clutter of the shirt's colour the shirt and the wall behind it are
+otherwise one region, whose top is no collar.
 """
 
 from __future__ import annotations
@@ -56,28 +60,33 @@ def _fmt(iv) -> str:
 
 
 def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig,
-                     person_problem: Callable) -> tuple[ImageLine, str]:
+                     person_problem: Callable, depth_edges: np.ndarray | None = None) -> tuple[ImageLine, str]:
     """An image line with the colour intervals of the person in ``left``/``right`` (uint8 RGB
     ``[H, W, 3]``; see the module docstring) and a note saying which shirt colour it took.
 
     Args:
         imaging: the configured image line (its ``shirt_hsi`` is preferred when it shows a person).
-        person_problem: ``(maps [C, 1, H, W] each) -> (problem or None, ShirtAnchor or None)``:
-            why the maps of a candidate's image line show no person to start on (the tracker's
-            own start-up test, ``Tracker.person_in``), and the shirt region measured.
+        person_problem: ``(maps [C, 1, H, W] each, depth_edges [2, H, W] or None) -> (problem or
+            None, ShirtAnchor or None, BlobObservation)``: why the maps of a candidate's image line
+            show no person to start on (the tracker's own start-up test, ``Tracker.person_in``),
+            the shirt region measured and the blobs found.
+        depth_edges: optional ``[2, H, W]`` bool depth edges of the pair (``blobs.depth_edges``),
+            which keep each candidate's shirt region apart from clutter of its colour behind it.
     Raises:
         CamerasSwapped: a candidate's shirt region triangulates behind the cameras.
         ShirtNotFound: no candidate shows a person.
     """
     stereo = np.stack((left, right))
     reasons, swapped = [], None
+    left_edges = None if depth_edges is None else depth_edges[0]
 
     def shows_person(shirt, skin) -> ImageLine | None:
         nonlocal swapped
         line = ImageLine(dataclasses.replace(imaging, shirt_hsi=tuple(shirt), skin_hsi=tuple(skin)), backend="opencv")
-        problem, anchor = person_problem(line(stereo))
+        problem, anchor, _ = person_problem(line(stereo), depth_edges)
         if anchor is not None and anchor.depth_mm < 0 and swapped is None:
-            if person_problem(line(np.ascontiguousarray(stereo[::-1])))[0] is None:
+            # the swapped test runs uncut: the depth edges were matched in the given order
+            if person_problem(line(np.ascontiguousarray(stereo[::-1])), None)[0] is None:
                 swapped = anchor  # the images swapped show the person: the cameras are swapped
         if problem is not None:
             reasons.append(f"{hue_name(*shirt[:2])} {_fmt(shirt[:2])}: {problem}")
@@ -91,7 +100,7 @@ def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig
 
     configured = imaging.shirt_hsi
     try:
-        learned = learn_colors(left, imaging=imaging)
+        learned = learn_colors(left, imaging=imaging, depth_edges=left_edges)
     except ColorError:
         learned = None
     if learned is not None and _overlaps(learned.shirt_hsi, configured):
@@ -99,14 +108,14 @@ def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig
         if line is not None:
             return done(line, "the configured colour, learned from the first frame")
     try:
-        skin = learn_skin_for_shirt(left, configured, imaging)
+        skin = learn_skin_for_shirt(left, configured, imaging, left_edges)
         line = shows_person(configured, skin)
         if line is not None:
             return done(line, "the configured interval, the skin learned from the first frame")
     except ColorError as exc:
         reasons.append(f"the configured {hue_name(*configured[:2])} {_fmt(configured[:2])}: {exc}")
     try:
-        candidates = shirt_candidates(left, imaging)
+        candidates = shirt_candidates(left, imaging, left_edges)
     except ColorError as exc:
         reasons.append(str(exc))
         candidates = []

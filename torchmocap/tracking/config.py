@@ -104,6 +104,9 @@ class TrackerConfig:
     shirt region's by at most this (a face lies within ~0.2 m of the chest: under 1 px at 2.5 m
     on the paper's rig; a skin-coloured patch matched to another one of the other image, or one
     on the wall behind, does not). Scale with the image width."""
+    init_depth_jump_px: float = 0.0
+    """> 0: where the disparity jumps by more than this (rectified px, e.g. 2.5; ``blobs.depth_edges``)
+    a frame that looks for the person has its shirt mask cut (clutter behind is another region)."""
     swap_check_frames: int = 3
     """Before the first initialisation: after this many frames in a row whose shirt region
     triangulates behind the cameras (negative disparity), the run stops: left and right seem
@@ -177,10 +180,9 @@ class TrackerConfig:
     recording that starts before the person steps in); no shirt found by then, or by the end
     of a shorter sequence, stops the run with a message naming ``python -m torchmocap.colors``."""
     partitioned: bool = False
-    """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck
-    (weighed by the torso's edges and the face blob), then each arm (its edges and its hand
-    blob). The likelihood is the same product of cues, split by body part; the paper runs plain
-    Condensation (False)."""
+    """Partitioned sampling (MacCormick & Isard): each frame in three stages, root + neck (weighed
+    by the torso's edges and the face blob), then each arm (its edges and its hand blob). The
+    likelihood is the same product of cues, split by body part; the paper's is plain (False)."""
 
     def __post_init__(self):
         choice("tracker.init_anchor", self.init_anchor, ("shirt", "face", "view"))
@@ -189,7 +191,7 @@ class TrackerConfig:
                     "shoulder_pair_sigma_rad", "confidence_blob_sigma_mm", "confidence_offset_px",
                     "person_depth_agreement", "person_face_disparity_px"):
             positive(f"tracker.{key}", getattr(self, key))
-        for key in ("upright_sigma_rad", "hand_proposal_reach_margin_mm", "init_neck_fraction"):
+        for key in ("upright_sigma_rad", "hand_proposal_reach_margin_mm", "init_neck_fraction", "init_depth_jump_px"):
             non_negative(f"tracker.{key}", getattr(self, key))
         lo, hi = self.init_depth_range_mm
         if not 0 < lo < hi:

@@ -11,12 +11,16 @@ commands print one ``error:`` line and exit with code 2.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from torchmocap.blobs import BlobObservation, ShirtAnchor
+from torchmocap.blobs.depth_edges import cut_at_depth_edges
+from torchmocap.blobs.shirt import measure_shirt
 from torchmocap.body import SubjectMeasurements
 from torchmocap.sources import SequenceError
 from torchmocap.tracking.config import TrackerConfig
 
-__all__ = ["CamerasSwapped", "ShirtNotFound", "colours_tool_hint", "person_problem", "shirt_problem",
+__all__ = ["CamerasSwapped", "ShirtNotFound", "colours_tool_hint", "person_problem", "person_shirt", "shirt_problem",
            "swapped_message", "looks_swapped"]
 
 
@@ -51,6 +55,20 @@ def looks_swapped(anchor: ShirtAnchor | None, t: TrackerConfig) -> bool:
         return False
     near, far = t.person_depth_range_mm
     return near <= -anchor.depth_mm <= far
+
+
+def person_shirt(maps, rig, edges=None) -> tuple:
+    """``(maps, ShirtAnchor or None)``: the shirt region (``blobs.shirt.measure_shirt``) of maps
+    ``[C, 1, H, W]`` and the maps it was measured on. With ``edges [2, H, W]``
+    (``blobs.depth_edges``) the shirt mask is cut at the depth edges first (the anchor None when
+    the cut region lies behind the cameras: pieces of two regions matched), unless the uncut
+    region lies behind the cameras (swapped cameras are told by the uncut region)."""
+    anchor = measure_shirt(maps.shirt, rig)
+    if edges is None or anchor is None or anchor.depth_mm <= 0:
+        return maps, anchor
+    maps = replace(maps, shirt=cut_at_depth_edges(maps.shirt, edges))
+    anchor = measure_shirt(maps.shirt, rig)
+    return maps, (anchor if anchor is not None and anchor.depth_mm > 0 else None)
 
 
 def shirt_problem(anchor: ShirtAnchor | None, subject: SubjectMeasurements, t: TrackerConfig) -> str | None:

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from torchmocap.blobs import BlobObservation, ShirtAnchor
-from torchmocap.blobs.shirt import measure_shirt
+from torchmocap.blobs.depth_edges import DepthEdges
 from torchmocap.blobs.shirt_depth import ShirtDepth, measure_shirt_depth
 from torchmocap.body import BodyModel, SubjectMeasurements
 from torchmocap.filters import FilterConfig, ParticleFilter, StepResult, partitioned_step
@@ -46,7 +46,7 @@ from torchmocap.tracking.colours import learn_image_line
 from torchmocap.tracking.compute import resolve_device
 from torchmocap.tracking.config import TrackConfig
 from torchmocap.tracking.evidence import (CamerasSwapped, ShirtNotFound, colours_tool_hint, looks_swapped,
-                                          person_problem, swapped_message)
+                                          person_problem, person_shirt, swapped_message)
 from torchmocap.tracking.facing_evidence import frame_facing_evidence
 from torchmocap.tracking.hand_proposal import ARM_DOFS, SIDES, HandProposal
 from torchmocap.tracking.initialiser import Initialiser
@@ -123,6 +123,7 @@ class Tracker:
         self.swap_run = 0  # frames in a row whose shirt region triangulated behind the cameras
         self.started = False  # whether a person was ever found
         self.blob_search = BlobSearch(config, self.model, rig)
+        self.depth_edges = DepthEdges(rig, jump_px=t.init_depth_jump_px) if t.init_depth_jump_px > 0 else None
         self.last_maps: ImageMaps | None = None  # the last step's image-line maps (None: it made none)
         self.likelihood = LikelihoodFactory(config, self.model, self.sampler, rig, self.device)
         self.initialiser = Initialiser(t, self.model, rig, config.filter.particles)
@@ -168,10 +169,10 @@ class Tracker:
         """Whether the image line's colours are known (configured, or learned)."""
         return self.colors_learned or not self.config.tracker.learn_colors
 
-    def learn_colors_once(self, left: np.ndarray, right: np.ndarray) -> bool:
+    def learn_colors_once(self, left: np.ndarray, right: np.ndarray, edges: np.ndarray | None = None) -> bool:
         """When ``tracker.learn_colors``, until they are found: the image line's colour
         intervals learned from the stereo pair (``tracking.colours.learn_image_line``), the
-        note kept for ``take_color_note``. Returns ``colors_ready``.
+        note kept for ``take_color_note``; ``edges [2, H, W]``: ``frame_depth_edges``.
 
         Raises:
             CamerasSwapped: the shirt region triangulates behind the cameras.
@@ -183,7 +184,7 @@ class Tracker:
         t = self.config.tracker
         self.colour_frames += 1
         try:
-            line, self.color_note = learn_image_line(left, right, self.config.imaging, self.person_in)
+            line, self.color_note = learn_image_line(left, right, self.config.imaging, self.person_in, edges)
             self.image_line = ImageLine(line.config, device=self.device)
         except (ShirtNotFound, CamerasSwapped) as exc:
             swapped = isinstance(exc, CamerasSwapped)
@@ -208,16 +209,24 @@ class Tracker:
         return ShirtNotFound(f"no shirt colour shows a person in any of the {self.colour_frames} frames of "
                              f"{sequence}; {colours_tool_hint(sequence)}")
 
-    def person_in(self, maps: ImageMaps) -> tuple[str | None, ShirtAnchor | None]:
+    def frame_depth_edges(self, left: np.ndarray, right: np.ndarray) -> np.ndarray | None:
+        """``[2, H, W]`` depth edges (``blobs.depth_edges``) of a frame that looks for the person."""
+        if self.depth_edges is None or (self.colors_ready and not self.state.starting):
+            return None
+        return self.depth_edges(left, right)
+
+    def person_in(self, maps: ImageMaps, edges: np.ndarray | None = None
+                  ) -> tuple[str | None, ShirtAnchor | None, BlobObservation]:
         """(why the maps ``[C, 1, H, W]`` show no person to start on or None, the shirt region
-        as measured): the start-up's test (``evidence.person_problem``) with a blob search of its
-        own (the track's learns the skin-coloured background frame by frame)."""
-        anchor = measure_shirt(maps.shirt, self.rig)
+        as measured, the blobs found): the start-up's test (``evidence.person_problem``, the shirt
+        cut at the pair's depth edges ``edges [2, H, W]`` if given: ``evidence.person_shirt``) with
+        a blob search of its own (the track's learns the skin-coloured background frame by frame)."""
+        maps, anchor = person_shirt(maps, self.rig, edges)
         shirt = anchor if anchor is not None and anchor.depth_mm > 0 else None
         if anchor is not None and anchor.depth_mm <= 0 and not looks_swapped(anchor, self.config.tracker):
             anchor = None  # two regions matched across the images, not swapped cameras
         blobs = BlobSearch(self.config, self.model, self.rig).find(maps, shirt, None, None, False)
-        return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor
+        return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor, blobs
 
     def swapped_shows_person(self, maps: ImageMaps, shirt: ShirtAnchor) -> bool:
         """Whether a shirt region behind the cameras (``shirt``, measured on ``maps``) means
@@ -240,13 +249,16 @@ class Tracker:
             return self.image_line(images)
         return self.image_line(torch.from_numpy(images).to(self.device).permute(0, 3, 1, 2))
 
-    def perceive(self, maps: ImageMaps) -> tuple[BlobObservation, ShirtAnchor | None]:
-        """The frame's blobs, and at a (re-)initialisation the shirt region, from this sequence's
-        maps (``[C, 1, H, W]`` each)."""
+    def perceive(self, maps: ImageMaps, edges: np.ndarray | None = None) -> tuple[BlobObservation, ShirtAnchor | None]:
+        """The frame's blobs, and at a (re-)initialisation the shirt region (its mask cut at the
+        depth edges ``edges [2, H, W]`` when given), from this sequence's maps (``[C, 1, H, W]``
+        each)."""
         st, cfg = self.state, self.config
         t = cfg.tracker
         need_shirt = st.starting and (t.init_anchor == "shirt" or cfg.blob_search.local_search or t.init_needs_person)
-        shirt = measure_shirt(maps.shirt, self.rig) if need_shirt else None
+        shirt = None
+        if need_shirt:
+            maps, shirt = person_shirt(maps, self.rig, edges)
         if shirt is not None and shirt.depth_mm <= 0:
             if not self.started and self.swapped_shows_person(maps, shirt):  # before the first start: swapped?
                 self.swap_run += 1
@@ -335,12 +347,13 @@ class Tracker:
             return self.missing_result(index, time_s)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        if not self.learn_colors_once(left, right):
+        edges = self.frame_depth_edges(left, right)
+        if not self.learn_colors_once(left, right, edges):
             return self.no_estimate(index, time_s, "searching", self.color_note)
         maps = self.last_maps = self.image_maps(np.stack((left, right)))  # [C, 1, H, W] each
         t1 = time.perf_counter()
         timings["imaging"] = (t1 - t0) * 1e3
-        blobs, shirt = self.perceive(maps)
+        blobs, shirt = self.perceive(maps, edges)
         torso = self.measure_torso(maps)
         t2 = time.perf_counter()
         timings["blobs"] = (t2 - t1) * 1e3
