@@ -211,9 +211,8 @@ class Tracker:
 
     def frame_depth_edges(self, left: np.ndarray, right: np.ndarray) -> np.ndarray | None:
         """``[2, H, W]`` depth edges (``blobs.depth_edges``) of a frame that looks for the person."""
-        if self.depth_edges is None or (self.colors_ready and not self.state.starting):
-            return None
-        return self.depth_edges(left, right)
+        looking = self.depth_edges is not None and (not self.colors_ready or self.state.starting)
+        return self.depth_edges(left, right) if looking else None
 
     def person_in(self, maps: ImageMaps, edges: np.ndarray | None = None
                   ) -> tuple[str | None, ShirtAnchor | None, BlobObservation]:
