@@ -168,6 +168,12 @@ class CueConfig:
     ``facing_back_fraction``). The silhouette does not tell a front view from a back view; the
     face does."""
 
+    head_skin_weight: float = 0.0
+    """0: off. Otherwise the head-skin cue (``cues.head_skin``): each particle gains this many
+    nats times the agreement in [-1, 1] of the skin mask with its own head's predicted face (skin)
+    and hair (no skin) where the cameras see them; heads imaged under
+    ``tracker.facing_min_radius_px`` say nothing. It tells a back view from a front view."""
+
     hand_matching: str = "either"
     """Eq. 9's hand blobs: ``labelled`` (the left / right labels as the blob search gives them,
     the paper's) or ``either`` (the default: per particle, the labelling of the two hands that
@@ -179,9 +185,10 @@ class CueConfig:
 
     def __post_init__(self) -> None:
         parse_likelihood(self.likelihood)
-        w = self.facing_weight
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
-            raise ValueError(f"cues.facing_weight must be a number >= 0, got {w!r}")
+        for key in ("facing_weight", "head_skin_weight"):
+            w = getattr(self, key)
+            if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
+                raise ValueError(f"cues.{key} must be a number >= 0, got {w!r}")
         if self.hand_matching not in ("labelled", "either", "facing"):
             raise ValueError(f"cues.hand_matching must be 'labelled', 'either' or 'facing', got {self.hand_matching!r}")
         if not isinstance(self.torso_depth, bool):

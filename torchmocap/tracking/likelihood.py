@@ -22,6 +22,7 @@ from torchmocap.body import BodyModel, EdgeGrid
 from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
                              log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
 from torchmocap.cues.facing import facing_towards_camera, log_p_distance_either_hands, log_p_facing
+from torchmocap.cues.head_skin import head_directions, head_skin_agreement, log_p_head_skin
 from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
@@ -96,6 +97,8 @@ class LikelihoodFactory:
         self.head_link = model.link_names.index("head")
         self.neck_to_head_mm = float(model.subject.neck_to_head)
         self.hands_either = config.cues.hand_matching == "either"
+        self.head_skin_weight = config.cues.head_skin_weight  # the head-skin cue (cues.head_skin)
+        self.head_points = tuple(x.to(device) for x in head_directions())
 
     def _make_partitions(self):
         """(dof columns, edge sampler, blob row, share of the edge points) per partition."""
@@ -157,6 +160,13 @@ class LikelihoodFactory:
         T = frames[self.model.fused_fk.out_index[self.head_link]]  # [3, 4, N]
         return facing_towards_camera(T[:, 0].T, (T[:, 3] + T[:, 2] * self.neck_to_head_mm).T)
 
+    def head_skin(self, skin: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """``[N]`` the head-skin cue (nats) of head links ``R [N, 3, 3]``, ``t [N, 3]`` on ``skin``."""
+        centre = t + R[..., 2] * self.neck_to_head_mm
+        agreement = head_skin_agreement(skin, centre, R, float(self.model.subject.head_radius), self.rig,
+                                        *self.head_points, self.config.tracker.facing_min_radius_px)
+        return log_p_head_skin(agreement, self.head_skin_weight)
+
     def hands_either_way(self, facing) -> bool | torch.Tensor:
         """Whether Eq. 9 takes the hands either way (``cues.hand_matching``): ``either`` always,
         ``facing`` where the frame's facing evidence (float, or ``[N]``) is negative."""
@@ -212,7 +222,8 @@ class LikelihoodFactory:
         if not self.facing_weight or facing is None or (not torch.is_tensor(facing) and not facing):
             facing = None
         either = self.hands_either_way(facing)
-        stages = self.fast_stages(maps.gradient, positions, present, torso, facing, either) \
+        skin = maps.skin.to(self.device) if self.head_skin_weight else None
+        stages = self.fast_stages(maps.gradient, positions, present, torso, facing, either, skin) \
             if self.use_fast_path and maps.gradient.dim() == 4 else None
 
         def fast_fn(q: torch.Tensor) -> torch.Tensor:
@@ -230,6 +241,9 @@ class LikelihoodFactory:
                     inputs.model_points_mm, positions, present, cfg.sigma_d_mm, cfg.blob_depth_weight)
             if facing is not None:
                 log_l = log_l + log_p_facing(self.facing_from_links(pose.link_poses), facing, self.facing_weight)
+            if skin is not None:
+                T = pose.link_poses[:, self.head_link]
+                log_l = log_l + self.head_skin(skin, T[:, :3, :3], T[:, :3, 3])
             return log_l
 
         def log_likelihood(q: torch.Tensor) -> torch.Tensor:
@@ -248,13 +262,14 @@ class LikelihoodFactory:
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
 
     def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
-                    torso: ShirtDepth | None = None, facing: float | None = None, either=None):
+                    torso: ShirtDepth | None = None, facing: float | None = None, either=None, skin=None):
         """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``) and the torso
         depth cue, one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py``
         times them apart): ``project(q) -> (GridPoints | None, model)`` (FK and edge points;
         ``model``: (face and hand points ``[n, 3, 3]`` | None, torso point depth ``[n]`` | None)),
         ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums, model) -> [n]``
-        (Eq. 2 / 6, Eq. 9, the torso depth cue, the upright prior). The particles stay
+        (Eq. 2 / 6, Eq. 9, the torso depth cue, the facing and head-skin cues (``skin [C, 1, H, W]``
+        or None: off), the upright prior). The particles stay
         particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses, no
         ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``. No gradients
         (see ``EdgeGrid``)."""
@@ -271,7 +286,8 @@ class LikelihoodFactory:
             return (self.grid_fn(frames) if use_edges else None,
                     (self.model.blob_points_from_frames(frames) if use_blobs else None,
                      self.torso_depth_from_frames(frames) if use_torso else None,
-                     self.facing_from_frames(frames) if facing is not None else None))
+                     self.facing_from_frames(frames) if facing is not None else None,
+                     frames[self.model.fused_fk.out_index[self.head_link]] if skin is not None else None))
 
         def read(points):
             if points is None:
@@ -280,7 +296,7 @@ class LikelihoodFactory:
                                   points.num_points, squares=squares)
 
         def score(q: torch.Tensor, sums, model) -> torch.Tensor:
-            model_points, torso_depth, face_dir = model
+            model_points, torso_depth, face_dir, head = model
             log_l = self.log_prior(q)
             if sums is not None:
                 log_l = log_l + edge_term(sums, cfg.sigma_g, cfg.per_camera)
@@ -290,6 +306,8 @@ class LikelihoodFactory:
                 log_l = log_l + log_p_torso_depth(torso_depth, torso.depth_mm, torso_sigma)
             if face_dir is not None:
                 log_l = log_l + log_p_facing(face_dir, facing, self.facing_weight)
+            if head is not None:  # [3, 4, n] particle last
+                log_l = log_l + self.head_skin(skin, head[:, :3].permute(2, 0, 1), head[:, 3].T)
             return log_l
 
         return project, read, score
