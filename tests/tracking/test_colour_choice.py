@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import torchmocap.tracking.colours as colours
-from torchmocap.blobs import BlobObservation, ShirtAnchor
+from torchmocap.blobs import ShirtAnchor
 from torchmocap.imaging import ImagingConfig
 from torchmocap.imaging.colors import LearnedColors
 from torchmocap.tracking.evidence import ShirtNotFound
@@ -16,11 +16,6 @@ H, W = 24, 32
 BLUE, GREEN, RED = (200.0, 250.0, 0.35, 1.0, 0.08, 0.95), (90.0, 120.0, 0.2, 0.8, 0.1, 0.6), (340.0, 10.0, 0.2, 0.8,
                                                                                                 0.1, 0.6)
 SKIN = (15.0, 35.0, 0.1, 0.4, 0.2, 0.8)
-
-
-def _blobs(n: int) -> BlobObservation:
-    """An observation with its first ``n`` rows present."""
-    return BlobObservation(torch.zeros(3, 3), torch.arange(3) < n, torch.zeros(3, 2, 2), torch.zeros(3, 2))
 
 
 @pytest.fixture
@@ -41,7 +36,8 @@ def candidates(monkeypatch):
     return seen
 
 
-def _person_problem(blobs_by_hue: dict, calls: list):
+def _person_problem(with_person: set, calls: list):
+    """A person test that finds a person on the lines of the ``with_person`` colours only."""
     anchor = ShirtAnchor(torch.zeros(3), torch.zeros(3), 2500.0)
 
     def problem(maps, depth_edges):
@@ -50,14 +46,13 @@ def _person_problem(blobs_by_hue: dict, calls: list):
         for name, iv in (("blue", BLUE), ("green", GREEN), ("red", RED)):
             if problem.line_hsi[:2] == iv[:2]:
                 hue = name
-        n = blobs_by_hue.get(hue)
-        return (None if n is not None else "no face blob above the shirt"), anchor, _blobs(n or 0)
+        return (None if hue in with_person else "no face blob above the shirt"), anchor
     return problem
 
 
-def _run(blobs_by_hue, monkeypatch, depth_edges=None):
+def _run(with_person, monkeypatch, depth_edges=None):
     calls = []
-    problem = _person_problem(blobs_by_hue, calls)
+    problem = _person_problem(with_person, calls)
     real_line = colours.ImageLine
 
     class Line(real_line):  # the person test reads which colours the line was made with
@@ -72,26 +67,26 @@ def _run(blobs_by_hue, monkeypatch, depth_edges=None):
 
 
 def test_the_configured_colour_first(candidates, monkeypatch):
-    hsi, note, _ = _run({"blue": 1, "green": 3, "red": 2}, monkeypatch)
+    hsi, note, _ = _run({"blue", "green", "red"}, monkeypatch)
     assert hsi == BLUE and "the configured interval" in note
 
 
 def test_then_the_colours_found_in_the_image_in_their_order(candidates, monkeypatch):
-    hsi, note, _ = _run({"green": 1, "red": 3}, monkeypatch)
+    hsi, note, _ = _run({"green", "red"}, monkeypatch)
     assert hsi == GREEN and "not the configured blue" in note
 
 
 def test_only_candidates_that_show_a_person_count(candidates, monkeypatch):
-    hsi, _, _ = _run({"red": 1}, monkeypatch)
+    hsi, _, _ = _run({"red"}, monkeypatch)
     assert hsi == RED
     with pytest.raises(ShirtNotFound, match="no face blob above the shirt"):
-        _run({}, monkeypatch)
+        _run(set(), monkeypatch)
 
 
 def test_depth_edges_reach_the_person_test_and_the_left_edges_the_learning(candidates, monkeypatch):
     edges = np.zeros((2, H, W), bool)
     edges[0, 3, 4] = True
-    _, _, calls = _run({"red": 1}, monkeypatch, depth_edges=edges)
+    _, _, calls = _run({"red"}, monkeypatch, depth_edges=edges)
     assert len(calls) == 3 and all(c is edges for c in calls)
     assert all(e is not None and e[3, 4] and e.shape == (H, W) for e in candidates.values())
 

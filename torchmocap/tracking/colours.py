@@ -18,8 +18,8 @@ triangulates behind the cameras, and shows a person by the same test once the tw
 swapped, says the images are swapped (``CamerasSwapped``: a shirt-coloured region matched to
 another region of the other image, in clutter, triangulates behind the cameras too, but its
 swapped images show nobody); none left raises ``ShirtNotFound``, whose message names the
-colours tool. With the pair's depth edges (``tracker.init_depth_jump_px`` > 0)
-(``blobs.depth_edges``) every shirt region, the one the skin is learned beside included, stops
+colours tool. With the pair's depth edges (``blobs.depth_edges``; ``tracker.init_depth_jump_px``
+> 0) every shirt region, the one the skin is learned beside included, stops
 where the depth jumps: in clutter of the shirt's colour the shirt and the wall behind it are
 otherwise one region, whose top is no collar.
 """
@@ -67,9 +67,9 @@ def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig
     Args:
         imaging: the configured image line (its ``shirt_hsi`` is preferred when it shows a person).
         person_problem: ``(maps [C, 1, H, W] each, depth_edges [2, H, W] or None) -> (problem or
-            None, ShirtAnchor or None, BlobObservation)``: why the maps of a candidate's image line
-            show no person to start on (the tracker's own start-up test, ``Tracker.person_in``),
-            the shirt region measured and the blobs found.
+            None, ShirtAnchor or None)``: why the maps of a candidate's image line show no person
+            to start on (the tracker's own start-up test, ``Tracker.person_in``), and the shirt
+            region measured.
         depth_edges: optional ``[2, H, W]`` bool depth edges of the pair (``blobs.depth_edges``),
             which keep each candidate's shirt region apart from clutter of its colour behind it.
     Raises:
@@ -83,7 +83,7 @@ def learn_image_line(left: np.ndarray, right: np.ndarray, imaging: ImagingConfig
     def shows_person(shirt, skin) -> ImageLine | None:
         nonlocal swapped
         line = ImageLine(dataclasses.replace(imaging, shirt_hsi=tuple(shirt), skin_hsi=tuple(skin)), backend="opencv")
-        problem, anchor, _ = person_problem(line(stereo), depth_edges)
+        problem, anchor = person_problem(line(stereo), depth_edges)
         if anchor is not None and anchor.depth_mm < 0 and swapped is None:
             # the swapped test runs uncut: the depth edges were matched in the given order
             if person_problem(line(np.ascontiguousarray(stereo[::-1])), None)[0] is None:

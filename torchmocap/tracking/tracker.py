@@ -214,10 +214,9 @@ class Tracker:
         looking = self.depth_edges is not None and (not self.colors_ready or self.state.starting)
         return self.depth_edges(left, right) if looking else None
 
-    def person_in(self, maps: ImageMaps, edges: np.ndarray | None = None
-                  ) -> tuple[str | None, ShirtAnchor | None, BlobObservation]:
+    def person_in(self, maps: ImageMaps, edges: np.ndarray | None = None) -> tuple[str | None, ShirtAnchor | None]:
         """(why the maps ``[C, 1, H, W]`` show no person to start on or None, the shirt region
-        as measured, the blobs found): the start-up's test (``evidence.person_problem``, the shirt
+        as measured): the start-up's test (``evidence.person_problem``, the shirt
         cut at the pair's depth edges ``edges [2, H, W]`` if given: ``evidence.person_shirt``) with
         a blob search of its own (the track's learns the skin-coloured background frame by frame)."""
         maps, anchor = person_shirt(maps, self.rig, edges)
@@ -225,7 +224,7 @@ class Tracker:
         if anchor is not None and anchor.depth_mm <= 0 and not looks_swapped(anchor, self.config.tracker):
             anchor = None  # two regions matched across the images, not swapped cameras
         blobs = BlobSearch(self.config, self.model, self.rig).find(maps, shirt, None, None, False)
-        return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor, blobs
+        return person_problem(anchor, blobs, self.model.subject, self.config.tracker), anchor
 
     def swapped_shows_person(self, maps: ImageMaps, shirt: ShirtAnchor) -> bool:
         """Whether a shirt region behind the cameras (``shirt``, measured on ``maps``) means
