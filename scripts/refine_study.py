@@ -5,6 +5,7 @@ scenes of CMU clips the tracker was not tuned on.
     python scripts/refine_study.py --mocap-dir DIR --out OUT [--clips cmu_002_01,...] [--levels clean,cluttered]
     python scripts/refine_study.py --suite REPORT_SPLIT --levels clean --out OUT
     python scripts/refine_study.py --suite SUITE --sequences A,B --frame-timing --out OUT
+    python scripts/refine_study.py --suite REPORT_SPLIT --levels clean --trajectory-variants --out OUT
 
 ``--frame-timing``: per-frame refinement only, its cost and gain. Each sequence is tracked once at
 N = 1000 and every frame's estimate refined twice in the same loop, on the exact cost
@@ -12,6 +13,13 @@ N = 1000 and every frame's estimate refined twice in the same loop, on the exact
 (CPU time of the calling thread and wall time, the refinement only: not the tracking, not the
 image line the refiner runs again); prints and writes ``OUT/frame_timing.md`` (MPJPE filter /
 exact / linearised, the medians of ms / frame).
+
+``--trajectory-variants``: the trajectory refinement only, with other settings and evidence.
+Each sequence is tracked once at N = 1000 and its trajectory refined with the defaults, with a
+weaker prior and twice the steps (``prior_scale`` 10, 300 steps), on hand and face blobs found
+again without the filter's estimate (the blob search as on a first frame), with both, and on the
+edge cue alone (no blobs); also the defaults' MPJPE over the frames the filter has within 100 mm
+and over the others. Writes ``OUT/trajectory_variants.md`` and ``.json``.
 
 Each clip is rendered (``torchmocap.synth.scene.make_scene``, 320 x 240, ``--seconds``, seed
 ``--seed``) at the levels in turn (clip i at level i mod len(levels), or every level with
@@ -102,6 +110,79 @@ def study_scene(seq_dir: Path, settings: RefineSettings) -> tuple[dict, dict]:
               "fps": seq.fps}
     seq.close()
     return out, curves
+
+
+TRAJECTORY_VARIANTS = ("defaults", "prior 10, 300 steps", "blobs without the estimate", "both", "edge cue only")
+
+
+def trajectory_variants(seq_dir: Path, settings: RefineSettings) -> dict:
+    """One tracking pass at N = 1000, its trajectory refined by each of ``TRAJECTORY_VARIANTS``
+    (module docstring): MPJPE of the filter and of each; the defaults' split by the filter's
+    per-frame error (under 100 mm or not)."""
+    import dataclasses
+
+    from torchmocap.blobs import BlobObservation
+
+    seq = open_sequence(seq_dir)
+    tracker, q, _, evidence, _, _ = track(seq, 1000, None, True)
+    truth = seq.truth_joints_mm
+    weak = dataclasses.replace(settings, prior_scale=10.0, trajectory_steps=300)
+    unguided = [None if e is None else (e[0], tracker.blob_search.find(e[0], None, None, None, False))
+                for e in evidence]
+    no_blobs = [None if e is None else (e[0], BlobObservation.missing()) for e in evidence]
+    runs = {"defaults": (evidence, settings), "prior 10, 300 steps": (evidence, weak),
+            "blobs without the estimate": (unguided, settings), "both": (unguided, weak),
+            "edge cue only": (no_blobs, settings)}
+    out = {"filter": measures(tracker, q, truth)["mpjpe_mm"]}
+    error = {}
+    for name in TRAJECTORY_VARIANTS:
+        ev, s = runs[name]
+        refined = refine_estimates(tracker, q, ev, "trajectory", s, seq.fps)
+        out[name] = measures(tracker, refined, truth)["mpjpe_mm"]
+        error[name] = frame_error_mm(tracker, refined, truth)
+    filt = frame_error_mm(tracker, q, truth)
+    near = filt < 100.0  # NaN (no estimate) compares False
+    far = np.isfinite(filt) & ~near
+    out["frames near / far"] = [int(near.sum()), int(far.sum())]
+    out["near: filter / defaults"] = [float(filt[near].mean()) if near.any() else float("nan"),
+                                      float(error["defaults"][near].mean()) if near.any() else float("nan")]
+    out["far: filter / defaults"] = [float(filt[far].mean()) if far.any() else float("nan"),
+                                     float(error["defaults"][far].mean()) if far.any() else float("nan")]
+    seq.close()
+    return out
+
+
+def frame_error_mm(tracker, q: torch.Tensor, truth: np.ndarray) -> np.ndarray:
+    """``[F]`` each frame's mean key point error (mm), NaN where ``q`` has no estimate."""
+    with torch.no_grad():
+        kp = tracker.model.keypoints(torch.nan_to_num(q)).numpy()
+    err = np.linalg.norm(kp - truth, axis=-1).mean(-1)
+    err[~torch.isfinite(q).all(-1).numpy()] = np.nan
+    return err
+
+
+def trajectory_variants_table(results: dict) -> str:
+    rows = ["| sequence | filter | " + " | ".join(TRAJECTORY_VARIANTS) + " | near: filter / defaults (frames) | "
+            "far: filter / defaults (frames) |", "|---|" + "---:|" * (len(TRAJECTORY_VARIANTS) + 3)]
+    for name, r in list(results.items()) + [("mean", None)]:
+        if r is None:
+            mean = lambda k: float(np.nanmean([x[k] for x in results.values()]))  # noqa: E731
+            cells = [mean("filter")] + [mean(v) for v in TRAJECTORY_VARIANTS]
+            near, far = (np.array([x[k] for x in results.values()], dtype=float) for k in
+                         ("near: filter / defaults", "far: filter / defaults"))
+            counts = np.array([x["frames near / far"] for x in results.values()], dtype=float)
+            pooled = lambda m, c: m[c > 0].T @ c[c > 0] / c.sum()  # noqa: E731  frame-weighted means
+            tail = (f"{pooled(near, counts[:, 0])[0]:.1f} / {pooled(near, counts[:, 0])[1]:.1f} "
+                    f"({int(counts[:, 0].sum())}) | {pooled(far, counts[:, 1])[0]:.1f} / "
+                    f"{pooled(far, counts[:, 1])[1]:.1f} ({int(counts[:, 1].sum())})")
+        else:
+            cells = [r["filter"]] + [r[v] for v in TRAJECTORY_VARIANTS]
+            n, f = r["frames near / far"]
+            tail = (f"{r['near: filter / defaults'][0]:.1f} / {r['near: filter / defaults'][1]:.1f} ({n}) | "
+                    f"{r['far: filter / defaults'][0]:.1f} / {r['far: filter / defaults'][1]:.1f} ({f})")
+        rows.append(f"| {name} | " + " | ".join(f"{c:.1f}" for c in cells) + f" | {tail} |")
+    return "\n".join(rows) + "\n\nMPJPE mm (mean over each sequence's frames with an estimate); near / far: the " \
+        "frames the filter has within 100 mm or not (the last row: means over all such frames).\n"
 
 
 def frame_timing(seq_dir: Path, settings: RefineSettings, particles: int = 1000) -> dict:
@@ -218,6 +299,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--frame-timing", action="store_true",
                     help="per-frame refinement only: exact against linearised, cost and gain (module docstring)")
+    ap.add_argument("--trajectory-variants", action="store_true",
+                    help="trajectory refinement only, with other settings and evidence (module docstring)")
     ap.add_argument("--sequences", default=None, help="with --suite: only these comma-separated sequence names")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -236,6 +319,22 @@ def main(argv=None) -> int:
         text = frame_timing_table(results, args.threads)
         (args.out / "frame_timing.md").write_text(text)
         (args.out / "frame_timing.json").write_text(json.dumps(results, indent=1))
+        print(text)
+        return 0
+    if args.trajectory_variants:
+        if args.suite is None:
+            ap.error("--trajectory-variants needs --suite")
+        index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
+        names = args.sequences.split(",") if args.sequences else [e["name"] for e in index if e["level"] in
+                                                                    args.levels.split(",")]
+        results = {}
+        for name in names:
+            t0 = time.perf_counter()
+            results[name] = trajectory_variants(args.suite / name, RefineSettings())
+            print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
+        text = trajectory_variants_table(results)
+        (args.out / "trajectory_variants.md").write_text(text)
+        (args.out / "trajectory_variants.json").write_text(json.dumps(results, indent=1))
         print(text)
         return 0
     scenes_dir = args.scenes or args.out / "scenes"
