@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from torchmocap.blobs.shirt_depth import measure_shirt_depth, row_runs
+from torchmocap.blobs.shirt_depth import measure_shirt_depth, modal_ends, row_runs
 from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.geometry.camera import StereoRig
 
@@ -32,6 +32,62 @@ def test_rectangle_shifted_by_d_pixels_measures_f_b_over_d():
         # the rows' midpoints: the region's middle column, (139.5 + 199.5) / 2 = 169.5 px
         assert float(m.centre_mm[0]) == pytest.approx((169.5 - 159.5) * (f * B / d) / f, abs=1e-3)
         assert m.spread_px == pytest.approx(0.0, abs=1e-6) and m.bottom_in_view
+
+
+def test_clutter_touching_the_region_leaves_the_depth_exact():
+    # the region of the first test, d = 18 px, with a same-coloured patch of the wall behind
+    # (disparity 8 px, ~5.4 m) touching its left side over 40 of the band's ~65 rows: those
+    # rows' left ends are the patch's and triangulate 3 m off; the right ends and the clean rows'
+    # left ends agree, so the depth stays f B / d and the centre the region's middle, where the
+    # interquartile mean of all rows follows the patch's rows (more than half of them)
+    rig = StereoRig.paper_default()
+    f, B, d = 390.0, 110.0, 18
+    left = np.zeros((240, 320))
+    right = np.zeros((240, 320))
+    left[60:200, 140:200] = 1
+    right[60:200, 140 - d:200 - d] = 1
+    left[150:190, 100:140] = 1
+    right[150:190, 92:132] = 1
+    m = measure_shirt_depth(_pair(left, right), rig, band_mm=400.0, mode_window_px=1.5)
+    assert m is not None
+    assert m.depth_mm == pytest.approx(f * B / d, rel=1e-6)
+    assert float(m.centre_mm[0]) == pytest.approx((169.5 - 159.5) * (f * B / d) / f, abs=1e-3)
+    assert m.spread_px == pytest.approx(0.0, abs=1e-6)  # only rows with both ends exact
+
+
+def test_the_tracker_measures_with_the_configured_window():
+    from torchmocap.config import TrackConfig, replace_path
+    from torchmocap.imaging import ImageMaps
+    from torchmocap.tracking import Tracker
+
+    rig = StereoRig.paper_default(dtype=torch.float32)
+    left, right = np.zeros((240, 320)), np.zeros((240, 320))
+    left[60:200, 140:200] = 1
+    right[60:200, 122:182] = 1
+    left[150:190, 100:140] = 1  # the patch of the test above
+    right[150:190, 92:132] = 1
+    shirt = _pair(left, right)
+    maps = ImageMaps(torch.zeros_like(shirt), shirt, torch.zeros_like(shirt))
+    cfg = replace_path(replace_path(TrackConfig(), "compute.device", "cpu"), "cues.torso_band_mm", 400.0)
+    default = Tracker(cfg, rig).measure_torso(maps)
+    modal = Tracker(replace_path(cfg, "cues.torso_mode_window_px", 1.5), rig).measure_torso(maps)
+    assert modal.depth_mm == pytest.approx(390.0 * 110.0 / 18, rel=1e-5)
+    assert abs(default.depth_mm - 390.0 * 110.0 / 18) > 100.0  # the interquartile mean of all rows is not
+
+
+def test_modal_ends_against_a_slow_loop():
+    gen = np.random.default_rng(3)
+    for _ in range(20):
+        M = int(gen.integers(3, 30))
+        z = torch.from_numpy(np.where(gen.random((2, M)) < 0.6, gen.normal(2400, 60, (2, M)),
+                                      gen.uniform(1500, 5000, (2, M))))
+        fb, w = 390.0 * 110.0, 1.5
+        got = modal_ends(z, fb, w)
+        disp = (fb / z).numpy()
+        starts = np.sort(disp.ravel())
+        counts = [((disp >= lo) & (disp <= lo + w)).sum() for lo in starts]
+        lo = starts[int(np.argmax(counts))]  # the first of the largest counts
+        assert np.array_equal(got.numpy(), (disp >= lo) & (disp <= lo + w))
 
 
 def _render_plane_mask(K, dist, R_cam_world, t_cam_world, z_mm, x_range_mm, y_range_mm, size=(320, 240)):

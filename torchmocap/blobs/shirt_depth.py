@@ -9,10 +9,13 @@ and each end is the same occluding contour seen by both cameras. ``measure_shirt
 matches those runs between the two masks along the epipolar lines (the right image's row of
 each left row found by projecting it at a coarse depth, so the rig's distortion and its small
 vertical offset are handled), triangulates both ends of every row (``StereoRig.triangulate``,
-float64, distortion included) and takes the interquartile mean of the rows' midpoints: the
-centre of the torso's cross-section at the band's mid-height, whatever the cross-section's
-width and depth (the two ends of a row of a symmetric cross-section lie at its centre's depth
-on average, for any turn of the torso; a few mm in front of it for the perspective, ~b^2 / z).
+float64, distortion included) and takes the interquartile mean of the rows' midpoints (with
+``mode_window_px``, of the rows whose two ends agree, at the mean depth of the ends that agree:
+``modal_ends``, the ends in the disparity window that holds the most; clutter of the shirt's
+colour touching the region in one image moves a row's end there): the centre of the torso's
+cross-section at the band's mid-height, whatever the cross-section's width and depth (the two
+ends of a row of a symmetric cross-section lie at its centre's depth on average, for any turn
+of the torso; a few mm in front of it for the perspective, ~b^2 / z).
 Dozens of rows and both ends in each make the mean sub-pixel where one edge is one pixel.
 
 The tracker's root proposal moves particles onto the measured centre, and the torso depth cue
@@ -31,7 +34,7 @@ import torch
 from torchmocap.blobs.host_rig import HostRig
 from torchmocap.blobs.shirt import largest_component
 
-__all__ = ["ShirtDepth", "measure_shirt_depth", "row_runs"]
+__all__ = ["ShirtDepth", "measure_shirt_depth", "modal_ends", "row_runs"]
 
 
 @dataclass(frozen=True)
@@ -81,8 +84,32 @@ def _interquartile_mean(x: torch.Tensor) -> torch.Tensor:
     return (x * keep).sum(0) / keep.sum(0).clamp(min=1)
 
 
+def modal_ends(end_depth_mm: torch.Tensor, focal_baseline: float, window_px: float) -> torch.Tensor:
+    """The contour ends in the modal disparity window.
+
+    Where clutter of the shirt's colour touches the region in one image, or a sleeve joins it in
+    one image and not the other, a row's run ends there in that image, and that end triangulates
+    metres off; the ends of the true contour agree with each other (within the cross-section's
+    depth, under a pixel of disparity beyond 2 m). So the window of ``window_px`` disparity that
+    holds the most ends is the torso's.
+
+    Args:
+        end_depth_mm: ``[2, M]`` the depth of each row's first and last run end.
+        focal_baseline: f B (px mm): disparity = f B / depth.
+        window_px: the window's width in pixels of disparity.
+    Returns:
+        ``[2, M]`` bool: the ends inside the window (its first position, where several hold as many).
+    """
+    d = focal_baseline / end_depth_mm  # [2, M] px
+    ends = torch.sort(d.flatten()).values
+    counts = torch.searchsorted(ends, ends + window_px, right=True) - torch.arange(len(ends))
+    lo = ends[int(torch.argmax(counts))]
+    return (d >= lo) & (d <= lo + window_px)
+
+
 def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_area_px: int = 200,
-                        min_rows: int = 6, host_rig: HostRig | None = None) -> ShirtDepth | None:
+                        min_rows: int = 6, host_rig: HostRig | None = None,
+                        mode_window_px: float = 0.0) -> ShirtDepth | None:
     """Triangulate the lower-torso band of the shirt region, row by row.
 
     Args:
@@ -93,6 +120,11 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
         min_rows: fewer matched rows than this give None.
         host_rig: the same rig's float64 NumPy geometry (``blobs.host_rig.HostRig``: the same
             formulas, without torch's per-call overhead; the tracker keeps one), or None.
+        mode_window_px: the width (px of disparity) of the window that holds the most run ends
+            (``modal_ends``): the centre's depth is the mean depth of the ends inside it, its
+            x and y the midpoints' of the rows with both ends inside (all rows, and their
+            depth, where fewer than ``min_rows`` ends or rows are). 0: all rows, the
+            interquartile mean of their midpoints.
     Returns:
         the ``ShirtDepth``, or None when either image has no region, the region triangulates
         behind the cameras, or too few rows match.
@@ -154,10 +186,18 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
     right_pts = np.stack([right_u, np.broadcast_to(v_r[ok], right_u.shape)], -1)
     X = torch.from_numpy(triangulate(left_pts, np.ascontiguousarray(right_pts)))  # [2, M, 3]
     mid = 0.5 * (X[0] + X[1])  # [M, 3]
-    mid = mid[torch.isfinite(mid).all(-1) & (mid[:, 2] > 0)]
+    ok = torch.isfinite(mid).all(-1) & (mid[:, 2] > 0)
+    if mode_window_px > 0:  # a row with an end behind the cameras is no row of the torso
+        ok &= (X[..., 2] > 0).all(0)
+    X, mid = X[:, ok], mid[ok]
     if mid.shape[0] < min_rows:
         return None
+    inside = modal_ends(X[..., 2], fx * rig64.baseline_mm, mode_window_px) if mode_window_px > 0 else None
+    if inside is not None and int(inside.all(0).sum()) >= min_rows:
+        mid = mid[inside.all(0)]
     centre = _interquartile_mean(mid)
+    if inside is not None and int(inside.sum()) >= min_rows:  # the ends that agree (one side's, if only it does)
+        centre[2] = X[..., 2][inside].mean()
     z = float(centre[2])
     mm_per_px = z * z / (fx * rig64.baseline_mm)
     iqr = float(torch.quantile(mid[:, 2], 0.75) - torch.quantile(mid[:, 2], 0.25))

@@ -160,6 +160,15 @@ class CueConfig:
     bottom row (the hem) up (mm, turned into rows at the region's coarse depth): the waist and
     lower torso, below the shoulders and the raised arms."""
 
+    torso_mode_window_px: float = 0.0
+    """0: the band's depth is the interquartile mean of all its rows' midpoints. Otherwise the
+    rows whose two contour ends agree: the centre's depth is the mean of the ends inside the
+    window of this width (px of disparity) that holds the most ends, its x and y the midpoints'
+    of the rows with both ends inside (``blobs.shirt_depth.modal_ends``: clutter of the shirt's
+    colour touching the region in one image moves that row's end). Read by the torso depth cue
+    and the root proposal; measured more accurate at every level of the tuning split, not better
+    in MPJPE (docs/experiments.md §16), so off."""
+
     facing_weight: float = 0.0
     """0: off. Otherwise the facing cue (``cues.facing``): each particle gains this many nats
     times the cosine between its face's direction and the direction to the cameras, times the
@@ -198,6 +207,9 @@ class CueConfig:
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"cues.{key} must be a positive number, got {value!r}")
+        w = self.torso_mode_window_px
+        if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
+            raise ValueError(f"cues.torso_mode_window_px must be a number >= 0, got {w!r}")
         w = self.blob_depth_weight
         if not isinstance(w, (int, float)) or isinstance(w, bool) or not 0 < w <= 1:
             raise ValueError(f"cues.blob_depth_weight must be a number in (0, 1], got {w!r}")

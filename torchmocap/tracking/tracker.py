@@ -381,13 +381,13 @@ class Tracker:
         return out
 
     def measure_torso(self, maps: ImageMaps) -> ShirtDepth | None:
-        """The shirt region's lower-torso band as triangulated (``blobs.shirt_depth``), when the
-        torso depth cue or the root proposal uses it; else None."""
-        cfg = self.config
-        if not (cfg.cues.torso_depth or self.root_proposal is not None):
+        """The shirt region's lower-torso band as triangulated (``blobs.shirt_depth``, on the blob
+        detector's NumPy rig), when the torso depth cue or the root proposal uses it; else None."""
+        c = self.config.cues
+        if not (c.torso_depth or self.root_proposal is not None):
             return None
-        # the blob detector's float64 NumPy geometry of the rig serves the band too
-        return measure_shirt_depth(maps.shirt, self.rig, cfg.cues.torso_band_mm, host_rig=self.blob_search.detector.rig)
+        return measure_shirt_depth(maps.shirt, self.rig, c.torso_band_mm, host_rig=self.blob_search.detector.rig,
+                                   mode_window_px=c.torso_mode_window_px)
 
     def facing(self, maps: ImageMaps, blobs: BlobObservation) -> float | None:
         """The frame's facing evidence in [-1, 1] (``tracking.facing_evidence``: the skin above
