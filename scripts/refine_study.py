@@ -17,7 +17,8 @@ exact / linearised, the medians of ms / frame).
 ``--trajectory-variants``: the trajectory refinement only, with other settings and evidence.
 Each sequence is tracked once at N = 1000 and its trajectory refined with the defaults, with a
 weaker prior and twice the steps (``prior_scale`` 10, 300 steps), on hand and face blobs found
-again without the filter's estimate (the blob search as on a first frame), with both, and on the
+again without the filter's estimate (the blob search without a last estimate, last blobs or
+shirt anchor; its skin background as learned over the run), with both, and on the
 edge cue alone (no blobs); also the defaults' MPJPE over the frames the filter has within 100 mm
 and over the others. Writes ``OUT/trajectory_variants.md`` and ``.json``.
 
@@ -41,7 +42,7 @@ import yaml
 import torch
 
 from torchmocap.config import TrackConfig, replace_path
-from torchmocap.metrics import summarise
+from torchmocap.metrics import per_frame_error_mm, summarise
 from torchmocap.refine import FrameEvidence, RefineSettings
 from torchmocap.refine.offline import refine_estimates
 from torchmocap.refine.online import FrameRefiner
@@ -156,9 +157,8 @@ def frame_error_mm(tracker, q: torch.Tensor, truth: np.ndarray) -> np.ndarray:
     """``[F]`` each frame's mean key point error (mm), NaN where ``q`` has no estimate."""
     with torch.no_grad():
         kp = tracker.model.keypoints(torch.nan_to_num(q)).numpy()
-    err = np.linalg.norm(kp - truth, axis=-1).mean(-1)
-    err[~torch.isfinite(q).all(-1).numpy()] = np.nan
-    return err
+    kp[~torch.isfinite(q).all(-1).numpy()] = np.nan
+    return per_frame_error_mm(kp, truth)
 
 
 def trajectory_variants_table(results: dict) -> str:

@@ -9,7 +9,8 @@ configuration), the lower-torso band measured with each ``--windows`` value of
 ``mode_window_px`` (0: every row's midpoint, interquartile mean; > 0: the rows whose two ends
 agree, ``modal_ends``), against the true pose's torso point (the model torso's axis at the
 band's mid-height, ``LikelihoodFactory.torso_depth_from_links`` of ``truth/poses.csv``).
-No filter runs: the measurement depends on the masks alone. Errors in pixels of disparity
+No filter runs: the measurement depends on the masks alone. The frames compared are those
+every window measures. Errors in pixels of disparity
 (mm / (z^2 / f B)). Writes ``OUT/torso_depth.md`` and ``.json``: per level the frames
 measured, the median and 90th percentile |error| and the share over 1 px, per window; and
 each sequence's median.
@@ -29,29 +30,33 @@ from torchmocap.blobs.shirt_depth import measure_shirt_depth
 from torchmocap.config import TrackConfig, replace_path
 from torchmocap.sources import open_sequence
 from torchmocap.tracking import Tracker
-from torchmocap.tracking.evidence import ShirtNotFound
+from torchmocap.evaluation.jobs import RUN_FAILURES
 
 
 def sequence_errors(seq_dir: Path, windows: list[float]) -> dict[float, np.ndarray]:
-    """Per window, ``[frames measured]`` the signed error of the measured depth in px of disparity."""
+    """Per window, ``[frames]`` the signed error of the measured depth in px of disparity, on the
+    frames every window measures (and the truth has)."""
     seq = open_sequence(seq_dir)
-    tracker = Tracker(replace_path(TrackConfig(), "compute.device", "cpu"), seq.rig, seq.subject, fps=seq.fps)
-    lik = tracker.likelihood
-    truth_q = torch.as_tensor(np.asarray(seq.truth_poses[1]), dtype=torch.float32)
-    with torch.no_grad():
-        truth_z = lik.torso_depth_from_links(tracker.model(truth_q).link_poses).numpy()
-    band = tracker.config.cues.torso_band_mm
-    errors: dict[float, list[float]] = {w: [] for w in windows}
-    for frame in seq.frames(0, seq.num_frames):
-        if frame.missing or not tracker.learn_colors_once(frame.left, frame.right):
-            continue
-        maps = tracker.image_maps(np.stack((frame.left, frame.right)))
-        for w in windows:
-            m = measure_shirt_depth(maps.shirt, tracker.rig, band, host_rig=tracker.blob_search.detector.rig,
-                                    mode_window_px=w)
-            if m is not None:
-                errors[w].append((m.depth_mm - truth_z[frame.index]) / m.mm_per_px)
-    seq.close()
+    try:
+        tracker = Tracker(replace_path(TrackConfig(), "compute.device", "cpu"), seq.rig, seq.subject, fps=seq.fps)
+        truth_q = torch.as_tensor(np.asarray(seq.truth_poses[1]), dtype=torch.float32)
+        with torch.no_grad():
+            truth_z = tracker.likelihood.torso_depth_from_links(tracker.model(torch.nan_to_num(truth_q)).link_poses)
+        truth_z = torch.where(torch.isfinite(truth_q).all(-1), truth_z, float("nan")).numpy()
+        band = tracker.config.cues.torso_band_mm
+        errors: dict[float, list[float]] = {w: [] for w in windows}
+        for frame in seq.frames(0, seq.num_frames):
+            if frame.missing or not np.isfinite(truth_z[frame.index]) or \
+                    not tracker.learn_colors_once(frame.left, frame.right):
+                continue
+            maps = tracker.image_maps(np.stack((frame.left, frame.right)))
+            found = {w: measure_shirt_depth(maps.shirt, tracker.rig, band, host_rig=tracker.blob_search.detector.rig,
+                                            mode_window_px=w) for w in windows}
+            if all(m is not None for m in found.values()):  # the same frames for every window
+                for w, m in found.items():
+                    errors[w].append((m.depth_mm - truth_z[frame.index]) / m.mm_per_px)
+    finally:
+        seq.close()
     return {w: np.asarray(e) for w, e in errors.items()}
 
 
@@ -79,7 +84,7 @@ def main(argv=None) -> int:
     for e in entries:
         try:
             err = sequence_errors(args.suite / e["name"], windows)
-        except ShirtNotFound as exc:  # as the tracker: no colour shows a person; left out, and said so
+        except RUN_FAILURES as exc:  # as evaluate: no colour shows a person, cameras swapped; left out, said so
             print(f"{e['name']}: left out ({exc})".split(";")[0], flush=True)
             continue
         per_seq[e["name"]] = {str(w): summary(v) for w, v in err.items()}

@@ -77,17 +77,62 @@ def test_the_tracker_measures_with_the_configured_window():
 
 def test_modal_ends_against_a_slow_loop():
     gen = np.random.default_rng(3)
-    for _ in range(20):
+    for trial in range(30):
         M = int(gen.integers(3, 30))
-        z = torch.from_numpy(np.where(gen.random((2, M)) < 0.6, gen.normal(2400, 60, (2, M)),
-                                      gen.uniform(1500, 5000, (2, M))))
+        z = np.where(gen.random((2, M)) < 0.6, gen.normal(2400, 60, (2, M)), gen.uniform(1500, 5000, (2, M)))
+        if trial % 3 == 0:  # two clusters of equal size: the tie goes to the nearer (larger disparity)
+            z = np.stack([np.full(M, 2400.0), np.full(M, 5000.0)])
         fb, w = 390.0 * 110.0, 1.5
-        got = modal_ends(z, fb, w)
-        disp = (fb / z).numpy()
-        starts = np.sort(disp.ravel())
-        counts = [((disp >= lo) & (disp <= lo + w)).sum() for lo in starts]
-        lo = starts[int(np.argmax(counts))]  # the first of the largest counts
-        assert np.array_equal(got.numpy(), (disp >= lo) & (disp <= lo + w))
+        got = modal_ends(torch.from_numpy(z), fb, w)
+        disp = fb / z
+        best, best_lo = -1, None
+        for lo in np.sort(disp.ravel()):  # every window starting at an end, the last of the largest
+            n = ((disp >= lo) & (disp <= lo + w)).sum()
+            if n >= best:
+                best, best_lo = n, lo
+        assert np.array_equal(got.numpy(), (disp >= best_lo) & (disp <= best_lo + w))
+    tie = modal_ends(torch.tensor([[2400.0, 2400.0], [5000.0, 5000.0]]), 390.0 * 110.0, 1.5)
+    assert tie[0].all() and not tie[1].any()
+
+
+def _torso_pair(d_left_edge: int, d_right_edge: int, patch: bool, whole_band: bool = False):
+    """The first test's region (columns 140-199 of rows 60-199), the right image's left edge
+    shifted by ``d_left_edge`` px and its right edge by ``d_right_edge`` (a turned torso: its
+    two contours at different depths); ``patch``: the wall behind (disparity 8 px) touching its
+    left side over rows 150-189, or every row with ``whole_band``."""
+    left, right = np.zeros((240, 320)), np.zeros((240, 320))
+    left[60:200, 140:200] = 1
+    right[60:200, 140 - d_left_edge:200 - d_right_edge] = 1
+    if patch:
+        rows = slice(60, 200) if whole_band else slice(150, 190)
+        left[rows, 100:140] = 1
+        right[rows, 92:132] = 1
+    return _pair(left, right)
+
+
+def test_turned_torso_keeps_its_centre_depth_through_clutter():
+    # both contours of every clean row triangulate exactly (f B / 18 and f B / 17 on the ideal
+    # rig); the centre is at their mean, with or without the patch (rows with one end on the
+    # patch are left out, not half-counted)
+    rig = StereoRig.paper_default()
+    fb = 390.0 * 110.0
+    expected = 0.5 * (fb / 18 + fb / 17)
+    clean = measure_shirt_depth(_torso_pair(18, 17, False), rig, band_mm=400.0)
+    cluttered = measure_shirt_depth(_torso_pair(18, 17, True), rig, band_mm=400.0, mode_window_px=1.5)
+    assert clean.depth_mm == pytest.approx(expected, rel=1e-6)
+    assert cluttered.depth_mm == pytest.approx(expected, rel=1e-6)
+
+
+def test_clutter_along_one_whole_side_gives_the_other_sides_depth():
+    # every row's left end is the wall's (8 px), every right end the torso's (18 px): as many ends
+    # each, the nearer window wins and no row has both ends in it, so the depth is the right
+    # contour's alone (window 0: the midpoints, halfway to the wall in disparity)
+    rig = StereoRig.paper_default()
+    fb = 390.0 * 110.0
+    m = measure_shirt_depth(_torso_pair(18, 18, True, whole_band=True), rig, band_mm=400.0, mode_window_px=1.5)
+    assert m.depth_mm == pytest.approx(fb / 18, rel=1e-6)
+    plain = measure_shirt_depth(_torso_pair(18, 18, True, whole_band=True), rig, band_mm=400.0)
+    assert plain.depth_mm > fb / 18 + 500.0
 
 
 def _render_plane_mask(K, dist, R_cam_world, t_cam_world, z_mm, x_range_mm, y_range_mm, size=(320, 240)):

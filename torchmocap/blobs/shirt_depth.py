@@ -10,9 +10,9 @@ matches those runs between the two masks along the epipolar lines (the right ima
 each left row found by projecting it at a coarse depth, so the rig's distortion and its small
 vertical offset are handled), triangulates both ends of every row (``StereoRig.triangulate``,
 float64, distortion included) and takes the interquartile mean of the rows' midpoints (with
-``mode_window_px``, of the rows whose two ends agree, at the mean depth of the ends that agree:
-``modal_ends``, the ends in the disparity window that holds the most; clutter of the shirt's
-colour touching the region in one image moves a row's end there): the centre of the torso's
+``mode_window_px``, of the rows whose two ends agree: ``modal_ends``, the ends in the disparity
+window that holds the most; clutter of the shirt's colour touching the region in one image
+moves a row's end there): the centre of the torso's
 cross-section at the band's mid-height, whatever the cross-section's width and depth (the two
 ends of a row of a symmetric cross-section lie at its centre's depth on average, for any turn
 of the torso; a few mm in front of it for the perspective, ~b^2 / z).
@@ -84,26 +84,27 @@ def _interquartile_mean(x: torch.Tensor) -> torch.Tensor:
     return (x * keep).sum(0) / keep.sum(0).clamp(min=1)
 
 
-def modal_ends(end_depth_mm: torch.Tensor, focal_baseline: float, window_px: float) -> torch.Tensor:
+def modal_ends(end_depth_mm: torch.Tensor, focal_baseline_px_mm: float, window_px: float) -> torch.Tensor:
     """The contour ends in the modal disparity window.
 
     Where clutter of the shirt's colour touches the region in one image, or a sleeve joins it in
     one image and not the other, a row's run ends there in that image, and that end triangulates
     metres off; the ends of the true contour agree with each other (within the cross-section's
     depth, under a pixel of disparity beyond 2 m). So the window of ``window_px`` disparity that
-    holds the most ends is the torso's.
+    holds the most ends is the torso's; of windows that hold as many, the nearest (clutter that
+    touches the person's silhouette is behind the person).
 
     Args:
-        end_depth_mm: ``[2, M]`` the depth of each row's first and last run end.
-        focal_baseline: f B (px mm): disparity = f B / depth.
+        end_depth_mm: ``[2, M]`` (M >= 1) the depth of each row's first and last run end, > 0.
+        focal_baseline_px_mm: f B: disparity (px) = f B / depth (mm).
         window_px: the window's width in pixels of disparity.
     Returns:
-        ``[2, M]`` bool: the ends inside the window (its first position, where several hold as many).
+        ``[2, M]`` bool: the ends inside the window.
     """
-    d = focal_baseline / end_depth_mm  # [2, M] px
+    d = focal_baseline_px_mm / end_depth_mm  # [2, M] px
     ends = torch.sort(d.flatten()).values
     counts = torch.searchsorted(ends, ends + window_px, right=True) - torch.arange(len(ends))
-    lo = ends[int(torch.argmax(counts))]
+    lo = ends[len(ends) - 1 - int(torch.argmax(counts.flip(0)))]  # the last of the largest counts
     return (d >= lo) & (d <= lo + window_px)
 
 
@@ -121,10 +122,11 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
         host_rig: the same rig's float64 NumPy geometry (``blobs.host_rig.HostRig``: the same
             formulas, without torch's per-call overhead; the tracker keeps one), or None.
         mode_window_px: the width (px of disparity) of the window that holds the most run ends
-            (``modal_ends``): the centre's depth is the mean depth of the ends inside it, its
-            x and y the midpoints' of the rows with both ends inside (all rows, and their
-            depth, where fewer than ``min_rows`` ends or rows are). 0: all rows, the
-            interquartile mean of their midpoints.
+            (``modal_ends``): the centre is the interquartile mean of the midpoints of the rows
+            with both ends inside; where fewer than ``min_rows`` rows have, all rows' with the
+            mean depth of the ends inside (one side's contour: a turned torso's is up to ~0.5 px
+            off its centre), or all rows' alone where fewer than ``min_rows`` ends are inside.
+            0: all rows, the interquartile mean of their midpoints.
     Returns:
         the ``ShirtDepth``, or None when either image has no region, the region triangulates
         behind the cameras, or too few rows match.
@@ -193,11 +195,12 @@ def measure_shirt_depth(shirt: torch.Tensor, rig, band_mm: float = 250.0, min_ar
     if mid.shape[0] < min_rows:
         return None
     inside = modal_ends(X[..., 2], fx * rig64.baseline_mm, mode_window_px) if mode_window_px > 0 else None
-    if inside is not None and int(inside.all(0).sum()) >= min_rows:
-        mid = mid[inside.all(0)]
+    agree = None if inside is None else inside.all(0)
+    if agree is not None and int(agree.sum()) >= min_rows:  # rows with both ends on the torso
+        mid = mid[agree]
     centre = _interquartile_mean(mid)
-    if inside is not None and int(inside.sum()) >= min_rows:  # the ends that agree (one side's, if only it does)
-        centre[2] = X[..., 2][inside].mean()
+    if agree is not None and int(agree.sum()) < min_rows and int(inside.sum()) >= min_rows:
+        centre[2] = X[..., 2][inside].mean()  # too few such rows: the depth of the ends that agree
     z = float(centre[2])
     mm_per_px = z * z / (fx * rig64.baseline_mm)
     iqr = float(torch.quantile(mid[:, 2], 0.75) - torch.quantile(mid[:, 2], 0.25))

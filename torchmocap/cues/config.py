@@ -161,13 +161,12 @@ class CueConfig:
     lower torso, below the shoulders and the raised arms."""
 
     torso_mode_window_px: float = 0.0
-    """0: the band's depth is the interquartile mean of all its rows' midpoints. Otherwise the
-    rows whose two contour ends agree: the centre's depth is the mean of the ends inside the
-    window of this width (px of disparity) that holds the most ends, its x and y the midpoints'
-    of the rows with both ends inside (``blobs.shirt_depth.modal_ends``: clutter of the shirt's
-    colour touching the region in one image moves that row's end). Read by the torso depth cue
-    and the root proposal; measured more accurate at every level of the tuning split, not better
-    in MPJPE (docs/experiments.md §16), so off."""
+    """0: the band's centre is the interquartile mean of all its rows' midpoints, otherwise of
+    the rows whose two contour ends lie in the disparity window of this width (px) that holds
+    the most ends (``blobs.shirt_depth.modal_ends``). Clutter of the shirt's colour touching
+    the region in one image moves a row's end there. Read by the torso depth cue and the root
+    proposal. It has fewer frames over a pixel of error at every level of both splits, and it
+    is not better in MPJPE (docs/experiments.md §16), so it is off."""
 
     facing_weight: float = 0.0
     """0: off. Otherwise the facing cue (``cues.facing``): each particle gains this many nats
