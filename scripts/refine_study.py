@@ -283,6 +283,27 @@ def plot(curves: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def suite_study(ap, args, option: str, study, table, stem: str) -> int:
+    """``study(seq_dir, RefineSettings())`` on each sequence of ``--suite`` chosen by ``--sequences``
+    (else ``--levels``), timed; ``table(results)`` printed and written to ``OUT/STEM.md``, the
+    results to ``OUT/STEM.json``."""
+    if args.suite is None:
+        ap.error(f"{option} needs --suite")
+    index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
+    names = args.sequences.split(",") if args.sequences else [e["name"] for e in index if e["level"] in
+                                                                args.levels.split(",")]
+    results = {}
+    for name in names:
+        t0 = time.perf_counter()
+        results[name] = study(args.suite / name, RefineSettings())
+        print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
+    text = table(results)
+    (args.out / f"{stem}.md").write_text(text)
+    (args.out / f"{stem}.json").write_text(json.dumps(results, indent=1))
+    print(text)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mocap-dir", type=Path, default=None, help="folder of the CMU BVH clips (to render --clips)")
@@ -306,37 +327,11 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.frame_timing:
-        if args.suite is None:
-            ap.error("--frame-timing needs --suite")
-        index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
-        names = args.sequences.split(",") if args.sequences else [e["name"] for e in index if e["level"] in
-                                                                    args.levels.split(",")]
-        results = {}
-        for name in names:
-            t0 = time.perf_counter()
-            results[name] = frame_timing(args.suite / name, RefineSettings())
-            print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
-        text = frame_timing_table(results, args.threads)
-        (args.out / "frame_timing.md").write_text(text)
-        (args.out / "frame_timing.json").write_text(json.dumps(results, indent=1))
-        print(text)
-        return 0
+        return suite_study(ap, args, "--frame-timing", frame_timing,
+                           lambda r: frame_timing_table(r, args.threads), "frame_timing")
     if args.trajectory_variants:
-        if args.suite is None:
-            ap.error("--trajectory-variants needs --suite")
-        index = yaml.safe_load((args.suite / "suite.yaml").read_text())["sequences"]
-        names = args.sequences.split(",") if args.sequences else [e["name"] for e in index if e["level"] in
-                                                                    args.levels.split(",")]
-        results = {}
-        for name in names:
-            t0 = time.perf_counter()
-            results[name] = trajectory_variants(args.suite / name, RefineSettings())
-            print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
-        text = trajectory_variants_table(results)
-        (args.out / "trajectory_variants.md").write_text(text)
-        (args.out / "trajectory_variants.json").write_text(json.dumps(results, indent=1))
-        print(text)
-        return 0
+        return suite_study(ap, args, "--trajectory-variants", trajectory_variants, trajectory_variants_table,
+                           "trajectory_variants")
     scenes_dir = args.scenes or args.out / "scenes"
     levels = args.levels.split(",")
     clips = args.clips.split(",")

@@ -193,7 +193,7 @@ class CueConfig:
 
     def __post_init__(self) -> None:
         parse_likelihood(self.likelihood)
-        for key in ("facing_weight", "head_skin_weight"):
+        for key in ("facing_weight", "head_skin_weight", "torso_mode_window_px"):
             w = getattr(self, key)
             if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
                 raise ValueError(f"cues.{key} must be a number >= 0, got {w!r}")
@@ -206,9 +206,6 @@ class CueConfig:
             value = getattr(self, key)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"cues.{key} must be a positive number, got {value!r}")
-        w = self.torso_mode_window_px
-        if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
-            raise ValueError(f"cues.torso_mode_window_px must be a number >= 0, got {w!r}")
         w = self.blob_depth_weight
         if not isinstance(w, (int, float)) or isinstance(w, bool) or not 0 < w <= 1:
             raise ValueError(f"cues.blob_depth_weight must be a number in (0, 1], got {w!r}")
