@@ -8,6 +8,7 @@ body:
   kind: upper17
   edge_spacing_px: 1.0
   min_distance_mm: 1500.0
+  adaptive_edge_spacing: true
   fk: fused
 imaging:
   shirt_hsi:

@@ -1,12 +1,15 @@
 # The paper preset for speed: edge points 2 px apart at the closest expected distance (1.5 m;
 # ~1.2 px at 2.5 m) instead of 1 px, the OpenCV image line (uint8, same maps as kornia's
 # to within the tests' tolerance), and the fast path's FK and edge points through
-# torch.compile (~16 s once per run; needs a C++ compiler, else it warns and runs eagerly).
+# torch.compile (~16 s once per run; needs a C++ compiler, else it warns and runs eagerly),
+# with the points of 1.5 m at every distance (body.adaptive_edge_spacing off: each distance
+# level would be one more compile).
 # See scripts/benchmark.py for the timings.
 body:
   kind: upper17
   edge_spacing_px: 2.0
   min_distance_mm: 1500.0
+  adaptive_edge_spacing: false
   fk: fused
 imaging:
   shirt_hsi:

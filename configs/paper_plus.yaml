@@ -14,12 +14,16 @@
 #   triangulated torso band, so the cloud follows a walk (tracker.root_proposal_fraction), an upright prior on the torso (tracker.upright_sigma_rad),
 #   a first guess from the shirt region (tracker.init_anchor) and an annealed start-up search
 #   (tracker.init_frames), loss detection and re-initialisation (tracker.lost_confidence), the
-#   above-mean estimate (filter.estimate).
+#   above-mean estimate (filter.estimate);
+# - likelihood: the edge points spaced 1 px apart at the person's distance, as the paper's
+#   M = L / Δ counts them on the current projected edges (body.adaptive_edge_spacing; off: 1 px
+#   at body.min_distance_mm, denser beyond).
 # These equal TrackConfig's defaults.
 body:
   kind: upper17
   edge_spacing_px: 1.0
   min_distance_mm: 1500.0
+  adaptive_edge_spacing: true
   fk: fused
 imaging:
   shirt_hsi:

@@ -13,7 +13,8 @@ def test_default_preset_equals_defaults():
 @pytest.mark.parametrize("name, changes", [
     ("partitioned.yaml", {("tracker", "partitioned"): True}),
     ("annealed.yaml", {("filter", "annealing_layers"): 3, ("tracker", "shoulder_pair_limit_rad"): 1.2}),
-    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("compute", "compile"): True}),
+    ("fast.yaml", {("body", "edge_spacing_px"): 2.0, ("imaging", "backend"): "opencv", ("compute", "compile"): True,
+                   ("body", "adaptive_edge_spacing"): False}),
     ("paper_exact.yaml", {  # the paper as published: every addition of ours off
         ("imaging", "skin_opening_px"): 1, ("blobs", "row_edge_disparity"): False, ("blobs", "drop_border_blobs"): False,
         ("blobs", "hands_at_arm_ends"): False,

@@ -19,6 +19,11 @@ class BodyConfig:
     """Spacing of edge points along projected contour lines at ``min_distance_mm`` (paper: Δ = 1 px)."""
     min_distance_mm: float = 1500.0
     """Closest expected subject distance; fixes the number of edge points per part."""
+    adaptive_edge_spacing: bool = True
+    """The fast path's edge points ``edge_spacing_px`` apart at the last estimate's nearest key
+    point (levels at ``min_distance_mm`` x 1.25^k, the nearest not beyond it) rather than at
+    ``min_distance_mm``: the paper's M = L / Δ on the current projected edges, fewer points for
+    a person farther away (``tracking.edge_levels``)."""
     fk: str = "fused"
     """``fused`` (fast FK built from the pytorch-kinematics chain) or ``pk`` (its own FK)."""
 
@@ -27,3 +32,5 @@ class BodyConfig:
         choice("body.fk", self.fk, ("fused", "pk"))
         positive("body.edge_spacing_px", self.edge_spacing_px)
         positive("body.min_distance_mm", self.min_distance_mm)
+        if not isinstance(self.adaptive_edge_spacing, bool):
+            raise ValueError(f"'body.adaptive_edge_spacing' must be true or false, got {self.adaptive_edge_spacing!r}")

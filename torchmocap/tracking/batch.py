@@ -172,6 +172,8 @@ class BatchTracker:
         pos = torch.stack([b.positions_mm for b in blobs]).to(self.device)  # [G, 3, 3]
         present = torch.stack([b.present for b in blobs]).to(self.device)  # [G, 3]
         fns: dict[int, object] = {}
+        depths = [self.trackers[s].state.edge_depth_mm(searching) for s in rows]  # the nearest row's edge level
+        depth = None if any(d is None for d in depths) else min(depths)
         facing = None  # [G] each row's facing evidence (cues.facing_weight, tracking.facing_evidence)
         if lead.config.cues.facing_weight:
             evidence = [self.trackers[s].facing(ImageMaps(maps.gradient[g], maps.shirt[g], maps.skin[g]), blobs[g])
@@ -187,7 +189,7 @@ class BatchTracker:
                                              torch.zeros(0), torch.zeros(0))
                 rows_facing = None if facing is None else facing[:, None].expand(G, n).reshape(G * n)
                 # chunked per row here
-                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False, facing=rows_facing)
+                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False, facing=rows_facing, depth_mm=depth)
             return fns[n]
 
         step = max(1, self.chunk_particles // G)

@@ -18,7 +18,7 @@ import torch
 
 from torchmocap.blobs import BlobObservation
 from torchmocap.blobs.shirt_depth import ShirtDepth
-from torchmocap.body import BodyModel, EdgeGrid
+from torchmocap.body import BodyModel
 from torchmocap.cues import (CueInputs, Likelihood, evaluate_log_likelihood, log_p_distance_missing,
                              log_p_edge_sad_grid, log_p_edge_ssd_grid, read_edge_sums, region_samples, sample_map)
 from torchmocap.cues.facing import facing_towards_camera, log_p_distance_either_hands, log_p_facing
@@ -26,6 +26,7 @@ from torchmocap.cues.head_skin import head_directions, head_skin_agreement, log_
 from torchmocap.cues.torso_depth import log_p_torso_depth
 from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
+from torchmocap.tracking.edge_levels import EdgeLevels
 
 __all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "split_particles", "torso_band_height_mm"]
 
@@ -77,11 +78,14 @@ class LikelihoodFactory:
         # step ~5x faster, scripts/benchmark.py).
         self.use_fast_path = (config.body.fk == "fused" and self.likelihood.terms <= FAST_PATH_TERMS
                               and sampler.same_image_size)  # one grid per camera batch: one size
-        self.edge_grid = EdgeGrid(sampler, model.fused_fk.out_index[sampler.link_index]).to(device)
+        # the fast path's edge points per distance level (frames -> GridPoints; body.adaptive_edge_spacing)
+        compile_fast = config.compute.compile and self.use_fast_path
+        self.edge_levels = EdgeLevels(model, rig, config.body.edge_spacing_px, config.body.min_distance_mm, sampler,
+                                      device, compile=compile_fast, adaptive=config.body.adaptive_edge_spacing)
+        self.edge_grid = self.edge_levels.grid(0)
         self.frames_fn = model.fused_fk.frames_particles_last  # q -> FK frames, particle last
-        self.grid_fn = self.edge_grid  # frames -> GridPoints
-        if config.compute.compile and self.use_fast_path:
-            self.frames_fn, self.grid_fn = compiled_or_eager(self.frames_fn), compiled_or_eager(self.grid_fn)
+        if compile_fast:
+            self.frames_fn = compiled_or_eager(self.frames_fn)
         i = model.dof_names.index
         self.lean_cols = torch.tensor([i("root_pitch"), i("root_roll")], device=device)
         self.shoulder_pair_cols = torch.tensor([[i(f"{side}_shoulder_flex"), i(f"{side}_shoulder_abd")]
@@ -209,21 +213,24 @@ class LikelihoodFactory:
             torso_sigma_mm=self.torso_sigma_mm(torso) if with_torso else None)
 
     def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None,
-             facing: float | None = None):
+             facing: float | None = None, depth_mm: float | None = None):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
         (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
         ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
         tied to rows of the maps and blobs, as ``BatchTracker``'s) and the shirt band's measured
         depth ``torso`` (``cues.torso_depth``; None: no torso depth term) and the frame's facing
         evidence in [-1, 1] (``cues.facing_weight``; a float, or ``[N]`` for rows of particles tied
-        to rows of evidence; None or 0: no facing term)."""
+        to rows of evidence; None or 0: no facing term). The fast path's edge points are those of
+        ``depth_mm``'s level (``tracking.edge_levels``: the depth of the nearest key point of the
+        last estimate; None: the densest)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         if not self.facing_weight or facing is None or (not torch.is_tensor(facing) and not facing):
             facing = None
         either = self.hands_either_way(facing)
         skin = maps.skin.to(self.device) if self.head_skin_weight else None
-        stages = self.fast_stages(maps.gradient, positions, present, torso, facing, either, skin) \
+        level = self.edge_levels.level(depth_mm)
+        stages = self.fast_stages(maps.gradient, positions, present, torso, facing, either, skin, level) \
             if self.use_fast_path and maps.gradient.dim() == 4 else None
 
         def fast_fn(q: torch.Tensor) -> torch.Tensor:
@@ -250,26 +257,28 @@ class LikelihoodFactory:
             # the fast path computes no gradients: q that needs them (refinement) takes the reference
             fast = stages is not None and not (q.requires_grad and torch.is_grad_enabled())
             fn = fast_fn if fast else reference_fn
-            chunk = (self.fast_chunk() if fast else self.config.compute.chunk_particles) if chunked else 0
+            chunk = (self.fast_chunk(level) if fast else self.config.compute.chunk_particles) if chunked else 0
             parts = split_particles(q, chunk)
             return fn(q) if len(parts) == 1 else torch.cat([fn(part) for part in parts])
 
         return log_likelihood
 
-    def fast_chunk(self) -> int:
-        """Particles per fast-path likelihood call (``compute.fast_chunk_points``; 0: all)."""
+    def fast_chunk(self, level: int = 0) -> int:
+        """Particles per fast-path likelihood call at edge level ``level`` (``compute.fast_chunk_points``; 0: all)."""
         budget = self.config.compute.fast_chunk_points
-        return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * self.sampler.num_points))
+        points = self.edge_levels.sampler(level).num_points
+        return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * points))
 
     def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
-                    torso: ShirtDepth | None = None, facing: float | None = None, either=None, skin=None):
+                    torso: ShirtDepth | None = None, facing: float | None = None, either=None, skin=None,
+                    level: int = 0):
         """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``) and the torso
         depth cue, one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py``
         times them apart): ``project(q) -> (GridPoints | None, model)`` (FK and edge points;
         ``model``: (face and hand points ``[n, 3, 3]`` | None, torso point depth ``[n]`` | None)),
         ``read(points) -> EdgeSums | None`` (the map reads), ``score(q, sums, model) -> [n]``
         (Eq. 2 / 6, Eq. 9, the torso depth cue, the facing and head-skin cues (``skin [C, 1, H, W]``
-        or None: off), the upright prior). The particles stay
+        or None: off), the upright prior), with edge level ``level``'s points. The particles stay
         particle-last from the FK to the map reads (no ``[N, L, 4, 4]`` poses, no
         ``[N, C, P, 2]`` pixels, no boolean masks); ``gradient [C, 1, H, W]``. No gradients
         (see ``EdgeGrid``)."""
@@ -280,10 +289,11 @@ class LikelihoodFactory:
         use_edges, use_blobs = bool(terms & {"eq2", "eq6"}), "eq9" in terms
         use_torso = self.use_torso and torso is not None
         torso_sigma = self.torso_sigma_mm(torso) if use_torso else None
+        grid_fn = self.edge_levels.grid_fn(level)
 
         def project(q: torch.Tensor):
             frames = self.frames_fn(q)
-            return (self.grid_fn(frames) if use_edges else None,
+            return (grid_fn(frames) if use_edges else None,
                     (self.model.blob_points_from_frames(frames) if use_blobs else None,
                      self.torso_depth_from_frames(frames) if use_torso else None,
                      self.facing_from_frames(frames) if facing is not None else None,

@@ -7,6 +7,7 @@ trackers follow one set of rules.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -36,6 +37,8 @@ class TrackState:
         reinitialisations: how often the track was lost and started again.
         last_estimate: ``[D]`` the last frame's estimate (CPU), None before the first.
         last_blobs: the last frame's blobs.
+        last_nearest_mm: the depth (mm, left camera) of the last estimate's nearest key point, None
+            before the first (the fast path's edge level, ``tracking.edge_levels``).
     """
 
     q: torch.Tensor | None = None
@@ -45,6 +48,7 @@ class TrackState:
     reinitialisations: int = 0
     last_estimate: torch.Tensor | None = None
     last_blobs: BlobObservation | None = None
+    last_nearest_mm: float | None = None
 
     @property
     def starting(self) -> bool:
@@ -64,11 +68,16 @@ class TrackState:
         """Whether this frame belongs to the start-up search (``tracker.init_frames``)."""
         return self.frames_since_init < config.tracker.init_frames
 
+    def edge_depth_mm(self, searching: bool) -> float | None:
+        """The depth that picks this frame's edge level: the last estimate's nearest key point,
+        None (the densest level) in the start-up search."""
+        return None if searching else self.last_nearest_mm
+
     def conclude(self, config: TrackConfig, searching: bool, confidence: float, estimate: torch.Tensor,
-                 blobs: BlobObservation) -> str:
+                 blobs: BlobObservation, keypoints_mm: torch.Tensor | None = None) -> str:
         """The loss monitor, after a frame's filter step: counts the frame, re-initialises on the
         next frame after ``tracker.lost_frames`` frames in a row below ``tracker.lost_confidence``,
-        and keeps the estimate and blobs. Returns the frame's state (``STATES``): ``tracking``
+        and keeps the estimate, blobs and the nearest depth of ``keypoints_mm [K, 3]``. Returns the frame's state (``STATES``): ``tracking``
         when the confidence reaches ``tracker.tracking_confidence``, else ``searching`` in the
         start-up phase and ``lost`` after it."""
         t = config.tracker
@@ -83,6 +92,8 @@ class TrackState:
             self.low_confidence_run = 0
         self.last_estimate = estimate
         self.last_blobs = blobs
+        nearest = None if keypoints_mm is None else float(keypoints_mm[:, 2].min())
+        self.last_nearest_mm = nearest if nearest is not None and math.isfinite(nearest) and nearest > 0 else None
         if confidence >= t.tracking_confidence:
             return "tracking"
         return "searching" if searching else "lost"

@@ -326,7 +326,7 @@ class Tracker:
         confidence, edge_score, blob_error, support = self.likelihood.score(estimate, maps, blobs)
         estimate = estimate.cpu()
         kp = self.model.keypoints(estimate[None].to(self.device))[0].cpu()
-        state = self.state.conclude(self.config, searching, confidence, estimate, blobs)
+        state = self.state.conclude(self.config, searching, confidence, estimate, blobs, kp)
         return FrameResult(index, time_s, estimate, kp, confidence, edge_score, blob_error, state, blobs, timings,
                            support)
 
@@ -363,7 +363,7 @@ class Tracker:
             return self.no_estimate(index, time_s, "searching", self.why_not_started(blobs, shirt), blobs, timings)
         searching = st.searching(self.config)
         facing = self.facing(maps, blobs)
-        fn = self.likelihood.make(maps, blobs, torso=torso, facing=facing)
+        fn = self.likelihood.make(maps, blobs, torso=torso, facing=facing, depth_mm=st.edge_depth_mm(searching))
         propose = self.proposal(blobs, torso, facing)
         partitioned = not searching and self.likelihood.partitions is not None
         result = self.filter_step(
