@@ -65,7 +65,8 @@ cues:
   edge_threshold: 0.5
   sample_mode: bilinear
   per_camera: true
-  torso_depth: false
+  torso_depth: true
+  torso_outlier_nats: 4.5
   sigma_torso_px: 0.3
   torso_band_mm: 250.0
   facing_weight: 0.0

@@ -7,7 +7,7 @@
 # learned colours, no local blob search, no skin background, no shirt attachment, no start-up
 # search phase, no first guess and no wait for a person in view (the cloud starts spread over
 # the field of view, as the paper's Fig. 8 shows it finding the person by itself), no loss
-# detection, and the hand blobs taken as labelled (left / right by image side).
+# detection, no torso depth cue, and the hand blobs taken as labelled (left / right by image side).
 # The colour intervals are the configured defaults: give your own (python -m torchmocap.colors).
 body:
   kind: upper17
@@ -70,6 +70,7 @@ cues:
   sample_mode: bilinear
   per_camera: true
   torso_depth: false
+  torso_outlier_nats: 4.5
   sigma_torso_px: 0.3
   torso_band_mm: 250.0
   facing_weight: 0.0

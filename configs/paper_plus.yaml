@@ -15,9 +15,11 @@
 #   a first guess from the shirt region (tracker.init_anchor) and an annealed start-up search
 #   (tracker.init_frames), loss detection and re-initialisation (tracker.lost_confidence), the
 #   above-mean estimate (filter.estimate);
-# - likelihood: the edge points spaced 1 px apart at the person's distance, as the paper's
-#   M = L / Δ counts them on the current projected edges (body.adaptive_edge_spacing; off: 1 px
-#   at body.min_distance_mm, denser beyond).
+# - likelihood: the torso depth cue, the model torso's depth against the shirt band's
+#   triangulated one, with a floor of 4.5 nats for a band that is not the torso's
+#   (cues.torso_depth, cues.torso_outlier_nats); the edge points spaced 1 px apart at the
+#   person's distance, as the paper's M = L / Δ counts them on the current projected edges
+#   (body.adaptive_edge_spacing; off: 1 px at body.min_distance_mm, denser beyond).
 # These equal TrackConfig's defaults.
 body:
   kind: upper17
@@ -79,7 +81,8 @@ cues:
   edge_threshold: 0.5
   sample_mode: bilinear
   per_camera: true
-  torso_depth: false
+  torso_depth: true
+  torso_outlier_nats: 4.5
   sigma_torso_px: 0.3
   torso_band_mm: 250.0
   facing_weight: 0.0

@@ -64,7 +64,7 @@ def test_cue_config_defaults_and_validation():
         cfg.sigma_g = 1.0
     for bad in ({"sigma_g": 0.0}, {"sigma_d_mm": -1.0}, {"sample_mode": "cubic"},
                 {"likelihood": "eq5"}, {"search_px": 2.5}, {"per_camera": 1}, {"torso_mode_window_px": -0.5},
-                {"torso_mode_window_px": True}):
+                {"torso_mode_window_px": True}, {"torso_outlier_nats": -1.0}, {"torso_outlier_nats": "high"}):
         with pytest.raises(ValueError):
             CueConfig(**bad)
 

@@ -1,6 +1,8 @@
 """The torso depth measurement (``cues.torso_depth``) against float64 references: an exact
 disparity on an ideal rig, and a plane rendered through OpenCV's own distortion model."""
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -216,3 +218,17 @@ def test_log_p_torso_depth_is_the_gaussian_exponent():
     z = torch.tensor([2400.0, 2450.0, 2300.0], dtype=torch.float64)
     out = log_p_torso_depth(z, 2400.0, 50.0)
     torch.testing.assert_close(out, torch.tensor([0.0, -0.5, -2.0], dtype=torch.float64))
+
+
+@pytest.mark.parametrize("c", [2.0, 4.5, 8.0])
+def test_log_p_torso_depth_with_an_outlier_floor_against_the_mixture(c):
+    """The Gaussian mixed with a floor of c nats: log((exp(-r^2/2) + exp(-c)) / (1 + exp(-c))),
+    from the float64 formula term by term; 0 at the measurement, bounded below near -c."""
+    z = torch.tensor([2400.0, 2430.0, 2500.0, 2700.0, 9000.0, -5000.0], dtype=torch.float64)
+    out = log_p_torso_depth(z, 2400.0, 50.0, outlier_nats=c)
+    expected = [math.log((math.exp(-0.5 * ((float(v) - 2400.0) / 50.0) ** 2) + math.exp(-c)) / (1 + math.exp(-c)))
+                for v in z]
+    torch.testing.assert_close(out, torch.tensor(expected, dtype=torch.float64))
+    assert float(out[0]) == 0.0 and float(out.min()) >= -c - math.log1p(math.exp(-c)) - 1e-12
+    plain = log_p_torso_depth(z, 2400.0, 50.0)
+    assert bool((out >= plain - 1e-12).all())  # never a larger penalty than the Gaussian's

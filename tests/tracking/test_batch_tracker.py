@@ -23,8 +23,9 @@ def scenes(tmp_path_factory):
 pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
-def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
+def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0, torso_cue=False):
     cfg = replace_path(TrackConfig(), "filter.particles", particles)
+    cfg = replace_path(replace_path(cfg, "cues.torso_depth", torso_cue), "cues.torso_outlier_nats", 4.5 if torso_cue else 0.0)
     cfg = replace_path(cfg, "tracker.adaptive_noise_mm", adaptive_noise_mm)
     if init_frames is not None:  # a short search phase: reach tracking within a few frames
         cfg = replace_path(cfg, "tracker.init_frames", init_frames)
@@ -32,8 +33,8 @@ def _cfg(particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
     return replace_path(replace_path(cfg, "compute.device", "cpu"), "tracker.seed", seed)
 
 
-def _tracker(seq, particles, seed=0, init_frames=None, adaptive_noise_mm=0.0):
-    tracker = Tracker(_cfg(particles, seed, init_frames, adaptive_noise_mm), seq.rig, seq.subject, seq.fps)
+def _tracker(seq, particles, seed=0, init_frames=None, adaptive_noise_mm=0.0, torso_cue=False):
+    tracker = Tracker(_cfg(particles, seed, init_frames, adaptive_noise_mm, torso_cue), seq.rig, seq.subject, seq.fps)
     # BatchTracker evaluates the reference likelihood path (its maps are per sequence); the
     # serial tracker it is compared with draw for draw must too: the fast path's values agree
     # to ~1e-5, enough to flip a resampling draw now and then
@@ -71,6 +72,25 @@ def test_one_sequence_reproduces_the_tracker(scenes, amplified):
         assert b.confidence == pytest.approx(a.confidence, abs=1e-5)
         assert torch.equal(a.blobs.present, b.blobs.present)
     assert a.state == "tracking"
+    torch.testing.assert_close(batch.q[0], serial.q, rtol=0, atol=1e-4)
+
+
+def test_one_sequence_reproduces_the_tracker_with_the_torso_depth_cue(scenes):
+    """The torso depth cue batched (each row's measurement, ``TorsoRows``) draws as the serial
+    tracker does, on frames with and without a measured band."""
+    seq = scenes["wave"]
+    serial = _tracker(seq, 80, init_frames=4, torso_cue=True)
+    batch = BatchTracker([_tracker(seq, 80, init_frames=4, torso_cue=True)])
+    measured = []
+    measure = serial.measure_torso
+    serial.measure_torso = lambda maps: measured.append(measure(maps)) or measured[-1]
+    for f in seq.frames(0, 10):
+        left, right = (None, None) if f.index == 5 else (f.left, f.right)
+        a = serial.step(left, right, f.index, f.time_s)
+        (b,) = batch.step([(left, right)], f.index, f.time_s)
+        assert a.state == b.state
+        torch.testing.assert_close(b.q, a.q, rtol=0, atol=1e-5, equal_nan=True)
+    assert sum(m is not None for m in measured) >= 5  # the cue was on most frames
     torch.testing.assert_close(batch.q[0], serial.q, rtol=0, atol=1e-4)
 
 

@@ -227,6 +227,9 @@ def test_batch_rows_without_a_person_rest(wave):
     cfg = _config(particles=40, learn_colors=False, init_frames=2)
     batch = BatchTracker([Tracker(cfg, seq.rig, seq.subject, seq.fps) for _ in range(2)])
     serial = Tracker(cfg, seq.rig, seq.subject, seq.fps)
+    # BatchTracker evaluates the reference likelihood path; the fast path agrees to ~1e-5 (here
+    # 1.5e-5 with the torso depth cue), enough to flip a resampling draw (tests/tracking/test_batch_tracker.py)
+    serial.likelihood.use_fast_path = False
     noise = _noise_frames(4)
     for f, (nl, nr) in zip(seq.frames(0, 4), noise):
         person, empty = batch.step([(f.left, f.right), (nl, nr)], f.index)

@@ -77,11 +77,11 @@ def _maps(H=240, W=320, seed=0):
     return ImageMaps(gradient, shirt, torch.zeros(2, 1, H, W))
 
 
-@pytest.mark.parametrize("likelihood", ["eq6+eq9", "eq2"])
-def test_fast_path_equals_the_reference_path_with_the_torso_depth_cue(likelihood):
+@pytest.mark.parametrize("likelihood, outlier_nats", [("eq6+eq9", 0.0), ("eq2", 0.0), ("eq6+eq9", 4.5)])
+def test_fast_path_equals_the_reference_path_with_the_torso_depth_cue(likelihood, outlier_nats):
     rig = StereoRig.paper_default(dtype=torch.float32)
     cfg = replace_path(replace_path(TrackConfig(), "compute.device", "cpu"), "cues.likelihood", likelihood)
-    cfg = replace_path(cfg, "cues.torso_depth", True)
+    cfg = replace_path(replace_path(cfg, "cues.torso_depth", True), "cues.torso_outlier_nats", outlier_nats)
     tracker = Tracker(cfg, rig)
     lf = tracker.likelihood
     assert lf.use_fast_path
@@ -99,5 +99,9 @@ def test_fast_path_equals_the_reference_path_with_the_torso_depth_cue(likelihood
     z = _torso_points_slow(tracker.model, q, torso_band_height_mm(tracker.model.subject, 250.0))[:, 2]
     sigma = 0.3 * torso.mm_per_px
     expected = -0.5 * ((z - 2550.0) / sigma) ** 2
+    if outlier_nats:  # the Gaussian mixed with a floor of c nats
+        c = outlier_nats
+        expected = torch.log((torch.exp(expected) + math.exp(-c)) / (1 + math.exp(-c)))
+        assert float(expected.min()) < -0.9 * c  # some particles reach the floor
     torch.testing.assert_close((fast - without).double(), expected, rtol=1e-4, atol=2e-3)
     assert float(expected.std()) > 1.0  # the particles differ in depth

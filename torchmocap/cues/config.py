@@ -143,17 +143,26 @@ class CueConfig:
     count M of valid points) and multiplied (implicit stereo, Section 2.3). False: one mean
     over the points of both cameras."""
 
-    torso_depth: bool = False
+    torso_depth: bool = True
     """Add the torso depth cue (``cues.torso_depth``): the depth of the model torso's axis at
     the middle of the shirt region's lower band against the band's depth triangulated from
     the left and right ends of its rows in the two shirt masks (dozens of rows, both ends each;
-    independent of the body's cross-section). Frames without a shirt region have no term."""
+    independent of the body's cross-section). Frames without a shirt region have no term. It
+    holds the torso where the silhouette alone puts a body wider or narrower than the model
+    100-300 mm too far or too near (docs/experiments.md §18)."""
 
     sigma_torso_px: float = 0.3
     """sigma of the torso depth cue, in pixels of disparity (turned into mm at the measured
     depth: z^2 / (f B), ~150 mm per pixel at 2.5 m with the paper's rig, so 0.3 px ~ 45 mm).
     The band's mean is sub-pixel, but every row's ends are whole pixels of a binary mask and a
     straight, upright contour rounds the same way in every row, so it is not tighter than ~0.1-0.3 px."""
+
+    torso_outlier_nats: float = 4.5
+    """The torso depth cue's floor in nats (0: none, a plain Gaussian), mixed with its Gaussian
+    (``cues.torso_depth.log_p_torso_depth``): a pose far from a band that is not the torso's (the
+    shirt region merged with clutter of its colour, most frames of the dense level) loses at
+    most about this much, where the Gaussian's pull grows without bound. 4.5: the Gaussian up
+    to 3 sigma (0.9 px of disparity)."""
 
     torso_band_mm: float = 250.0
     """Height of the shirt region's band measured by the torso depth cue, from the region's
@@ -193,7 +202,7 @@ class CueConfig:
 
     def __post_init__(self) -> None:
         parse_likelihood(self.likelihood)
-        for key in ("facing_weight", "head_skin_weight", "torso_mode_window_px"):
+        for key in ("facing_weight", "head_skin_weight", "torso_mode_window_px", "torso_outlier_nats"):
             w = getattr(self, key)
             if not isinstance(w, (int, float)) or isinstance(w, bool) or not w >= 0:
                 raise ValueError(f"cues.{key} must be a number >= 0, got {w!r}")

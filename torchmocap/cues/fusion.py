@@ -183,7 +183,7 @@ def evaluate_log_likelihood(
         parts.append(log_p_distance_missing(f, c, present, cfg.sigma_d_mm, cfg.blob_depth_weight))
     if cfg.torso_depth and inputs.torso_measured_mm is not None and parts:
         z, sigma = _need(inputs, "torso_depth", "torso_depth_mm", "torso_sigma_mm")
-        parts.append(log_p_torso_depth(z, inputs.torso_measured_mm, sigma))
+        parts.append(log_p_torso_depth(z, inputs.torso_measured_mm, sigma, cfg.torso_outlier_nats))
     if not parts:
         raise ValueError(f"no known likelihood term in {sorted(terms)}")
     # Eq. 4 / Eq. 10: the product of the cues is the sum of their log-likelihoods

@@ -68,9 +68,8 @@ def evaluate(paths: Sequence, out, cfg, runs: int = 3, batched: bool | None = No
         raise SequenceError("no sequence with ground truth (truth/joints.csv) to evaluate")
     if batched is None:  # the default: batched where it pays (see the module docstring)
         batched = resolve_device(cfg.compute.device).type == "cuda"
-    if batched and (cfg.tracker.partitioned or cfg.cues.torso_depth):
-        log(f"note: {'partitioned sampling' if cfg.tracker.partitioned else 'the torso depth cue'} is not batched; "
-            "running serially")
+    if batched and cfg.tracker.partitioned:
+        log("note: partitioned sampling is not batched; running serially")
         batched = False
     with ray_session(ray) if ray is not None else contextlib.nullcontext():  # Ray reached before OUT is touched
         prepare_output_folder(out, [*paths, *seqs], overwrite=overwrite, kind="evaluation", log=log)

@@ -22,8 +22,10 @@ trackers must share subject, rig, fps and configuration (all but ``tracker.seed`
 :func:`batch_key` says which trackers can share a batch (the S seeds of one sequence always
 can). Rows in different phases (searching after a (re-)initialisation with the annealed
 ``init_filter`` versus tracking with the plain filter) are stepped as two batched calls in
-that frame. Partitioned sampling is not batched (its per-partition sigmas depend on each
-sequence's number of present blobs).
+that frame. A batched call reads the edges at the edge level of its nearest row
+(``body.adaptive_edge_spacing``) and weighs each row by its own torso band (``TorsoRows``).
+Partitioned sampling is not batched (its per-partition sigmas depend on each sequence's
+number of present blobs).
 
 Randomness: row s draws its initial particles from tracker s's generator; the filter steps use
 the lead tracker's (tracker 0's) generator for the whole batch. So with S = 1 a BatchTracker
@@ -34,6 +36,7 @@ batch it ran in, and runs agree with serial ones statistically, not bit for bit.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Sequence
 
@@ -44,6 +47,7 @@ from torchmocap.blobs import BlobObservation
 from torchmocap.filters import StepResult
 from torchmocap.imaging import ImageMaps
 from torchmocap.schema import ConfigError
+from torchmocap.tracking.likelihood import TorsoRows
 from torchmocap.tracking.tracker import STAGES, FrameResult, Tracker
 from torchmocap.tracking.turn_proposal import chain
 
@@ -103,9 +107,6 @@ class BatchTracker:
         lead = self.trackers[0]
         if lead.likelihood.partitions is not None:
             raise ConfigError("BatchTracker does not batch partitioned sampling (tracker.partitioned); "
-                              "evaluate such configurations serially")
-        if lead.config.cues.torso_depth:
-            raise ConfigError("BatchTracker does not batch the torso depth cue (cues.torso_depth); "
                               "evaluate such configurations serially")
         self.lead = lead
         self.S = len(self.trackers)
@@ -173,6 +174,11 @@ class BatchTracker:
         present = torch.stack([b.present for b in blobs]).to(self.device)  # [G, 3]
         fns: dict[int, object] = {}
         depths = [self.trackers[s].state.edge_depth_mm(searching) for s in rows]  # the nearest row's edge level
+        torso = None  # [G] each row's measured torso depth and sigma (cues.torso_depth; sigma inf: none)
+        if lead.likelihood.use_torso and torsos is not None and any(t is not None for t in torsos):
+            torso = (torch.tensor([0.0 if t is None else t.depth_mm for t in torsos], device=self.device),
+                     torch.tensor([math.inf if t is None else lead.likelihood.torso_sigma_mm(t) for t in torsos],
+                                  device=self.device))
         depth = None if any(d is None for d in depths) else min(depths)
         facing = None  # [G] each row's facing evidence (cues.facing_weight, tracking.facing_evidence)
         if lead.config.cues.facing_weight:
@@ -189,7 +195,9 @@ class BatchTracker:
                                              torch.zeros(0), torch.zeros(0))
                 rows_facing = None if facing is None else facing[:, None].expand(G, n).reshape(G * n)
                 # chunked per row here
-                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False, facing=rows_facing, depth_mm=depth)
+                rows_torso = None if torso is None else TorsoRows(*(v[:, None].expand(G, n).reshape(G * n) for v in torso))
+                fns[n] = lead.likelihood.make(maps, rows_blobs, chunked=False, facing=rows_facing, depth_mm=depth,
+                                              torso=rows_torso)
             return fns[n]
 
         step = max(1, self.chunk_particles // G)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import torch
 
@@ -28,7 +29,7 @@ from torchmocap.tracking.compute import compiled_or_eager
 from torchmocap.tracking.config import TrackConfig
 from torchmocap.tracking.edge_levels import EdgeLevels
 
-__all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "split_particles", "torso_band_height_mm"]
+__all__ = ["FAST_PATH_TERMS", "LikelihoodFactory", "TorsoRows", "split_particles", "torso_band_height_mm"]
 
 FAST_PATH_TERMS = frozenset({"eq2", "eq6", "eq9"})
 """Likelihood terms the fast path (``Tracker.use_fast_path``) evaluates; others take the reference path."""
@@ -39,6 +40,15 @@ def torso_band_height_mm(subject, band_mm: float) -> float:
     ``blobs.shirt_depth.measure_shirt_depth`` measures: from the hem (``shirt_hem_below_pelvis``
     below the pelvis) up ``band_mm``."""
     return -float(subject.shirt_hem_below_pelvis) + 0.5 * float(band_mm)
+
+
+class TorsoRows(NamedTuple):
+    """The torso depth cue's measurement per particle, for rows of particles tied to rows of
+    measurements (``BatchTracker``): ``depth_mm [N]`` and ``sigma_mm [N]`` (a row without a
+    measurement: sigma inf, so its term is 0)."""
+
+    depth_mm: torch.Tensor
+    sigma_mm: torch.Tensor
 
 
 def split_particles(q: torch.Tensor, chunk: int) -> tuple[torch.Tensor, ...]:
@@ -142,6 +152,13 @@ class LikelihoodFactory:
         """The torso depth cue's sigma (mm) at a measurement's depth."""
         return self.config.cues.sigma_torso_px * torso.mm_per_px
 
+    def torso_terms(self, torso: ShirtDepth | TorsoRows):
+        """(measured depth, sigma) of the torso depth cue: floats for a ``ShirtDepth``, ``[N]``
+        for ``TorsoRows``."""
+        if isinstance(torso, TorsoRows):
+            return torso.depth_mm, torso.sigma_mm
+        return torso.depth_mm, self.torso_sigma_mm(torso)
+
     def torso_depth_from_links(self, link_poses: torch.Tensor) -> torch.Tensor:
         """``[N, L, 4, 4]`` -> ``[N]`` depth (mm) of the model torso point (the pelvis link's
         axis at ``torso_height_mm``)."""
@@ -198,6 +215,7 @@ class LikelihoodFactory:
         has it)."""
         pose = self.model(q) if pose is None else pose
         with_torso = self.use_torso and torso is not None
+        measured, sigma = self.torso_terms(torso) if with_torso else (None, None)
         edges = sampler(pose.link_poses, with_normals=self.needs_normals)
         region_uv = None
         if self.needs_region:
@@ -209,8 +227,7 @@ class LikelihoodFactory:
             model_points_mm=self.model.blob_points_from_links(pose.link_poses),
             blob_positions_mm=positions, blob_present=present,
             torso_depth_mm=self.torso_depth_from_links(pose.link_poses) if with_torso else None,
-            torso_measured_mm=torso.depth_mm if with_torso else None,
-            torso_sigma_mm=self.torso_sigma_mm(torso) if with_torso else None)
+            torso_measured_mm=measured, torso_sigma_mm=sigma)
 
     def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None,
              facing: float | None = None, depth_mm: float | None = None):
@@ -218,7 +235,8 @@ class LikelihoodFactory:
         (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
         ``fast_chunk_points`` worth on the fast path; False for callers whose particle rows are
         tied to rows of the maps and blobs, as ``BatchTracker``'s) and the shirt band's measured
-        depth ``torso`` (``cues.torso_depth``; None: no torso depth term) and the frame's facing
+        depth ``torso`` (``cues.torso_depth``; ``TorsoRows`` for rows of particles tied to rows of
+        measurements; None: no torso depth term) and the frame's facing
         evidence in [-1, 1] (``cues.facing_weight``; a float, or ``[N]`` for rows of particles tied
         to rows of evidence; None or 0: no facing term). The fast path's edge points are those of
         ``depth_mm``'s level (``tracking.edge_levels``: the depth of the nearest key point of the
@@ -288,7 +306,7 @@ class LikelihoodFactory:
         edge_term = log_p_edge_ssd_grid if squares else log_p_edge_sad_grid
         use_edges, use_blobs = bool(terms & {"eq2", "eq6"}), "eq9" in terms
         use_torso = self.use_torso and torso is not None
-        torso_sigma = self.torso_sigma_mm(torso) if use_torso else None
+        torso_measured, torso_sigma = self.torso_terms(torso) if use_torso else (None, None)
         grid_fn = self.edge_levels.grid_fn(level)
 
         def project(q: torch.Tensor):
@@ -313,7 +331,7 @@ class LikelihoodFactory:
             if model_points is not None:
                 log_l = log_l + self.blob_term(model_points, positions, present, either)
             if torso_depth is not None:
-                log_l = log_l + log_p_torso_depth(torso_depth, torso.depth_mm, torso_sigma)
+                log_l = log_l + log_p_torso_depth(torso_depth, torso_measured, torso_sigma, cfg.torso_outlier_nats)
             if face_dir is not None:
                 log_l = log_l + log_p_facing(face_dir, facing, self.facing_weight)
             if head is not None:  # [3, 4, n] particle last
