@@ -12,6 +12,7 @@ from torchmocap.geometry.camera import StereoRig
 from torchmocap.sources import open_sequence
 from torchmocap.synth.scene import make_scene
 from torchmocap.tracking.edge_levels import LEVEL_RATIO, MAX_LEVEL, EdgeLevels, edge_level
+from torchmocap.tracking.state import TrackState
 from torchmocap.tracking.tracker import Tracker
 
 
@@ -78,6 +79,11 @@ def test_a_far_level_gives_the_likelihood_of_the_dense_points(scene):
     assert not torch.equal(sparse, dense)  # other points were read
     assert float((sparse - dense).abs().max()) < 0.1 * float(dense.std())
     assert np.corrcoef(dense.numpy(), sparse.numpy())[0, 1] > 0.99
+    tracker.likelihood.use_fast_path = False  # the reference path (BatchTracker's) reads the same level
+    reference = tracker.likelihood.make(maps, blobs, depth_mm=depth)(q)
+    torch.testing.assert_close(reference, sparse, rtol=1e-5, atol=2e-4)
+    assert float((reference - tracker.likelihood.make(maps, blobs)(q)).abs().max()) > 1e-3
+    tracker.likelihood.use_fast_path = True
     off = Tracker(replace_path(replace_path(TrackConfig(), "compute.device", "cpu"), "body.adaptive_edge_spacing", False),
                   seq.rig, seq.subject, seq.fps)
     assert off.likelihood.edge_levels.level(depth) == 0
@@ -103,6 +109,14 @@ def test_the_tracker_picks_the_level_of_the_last_estimates_nearest_key_point(sce
     for i in range(3, 8):
         nearest = float(results[i - 1].keypoints_mm[:, 2].min())
         assert math.isfinite(nearest) and seen[i] == pytest.approx(nearest)
+    assert max(tracker.likelihood.edge_levels.level(d) for d in seen) >= 1  # a sparser level was read
+
+
+def test_no_depth_in_the_search_or_after_a_restart():
+    state = TrackState(last_nearest_mm=2300.0)
+    assert state.edge_depth_mm(False) == 2300.0 and state.edge_depth_mm(True) is None
+    state.start(torch.zeros(4, 17))  # a (re-)initialisation forgets the lost track's depth
+    assert state.edge_depth_mm(False) is None
 
 
 @pytest.mark.parametrize("value", ["yes", 1])

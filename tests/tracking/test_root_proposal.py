@@ -12,7 +12,7 @@ from torchmocap.config import TrackConfig, replace_path
 from torchmocap.blobs.shirt_depth import ShirtDepth
 from torchmocap.geometry.camera import StereoRig
 from torchmocap.imaging import ImageMaps
-from torchmocap.tracking.likelihood import torso_band_height_mm
+from torchmocap.tracking.likelihood import TorsoRows, torso_band_height_mm
 from torchmocap.tracking.root_proposal import RootProposal
 from torchmocap.tracking.tracker import Tracker
 
@@ -105,3 +105,26 @@ def test_fast_path_equals_the_reference_path_with_the_torso_depth_cue(likelihood
         assert float(expected.min()) < -0.9 * c  # some particles reach the floor
     torch.testing.assert_close((fast - without).double(), expected, rtol=1e-4, atol=2e-3)
     assert float(expected.std()) > 1.0  # the particles differ in depth
+
+
+def test_torso_rows_weigh_each_row_by_its_own_band_and_rows_without_one_not_at_all():
+    """``TorsoRows`` (BatchTracker's rows of particles tied to rows of measurements): a row with
+    sigma inf gets exactly no term, the others the cue of their own measurement."""
+    rig = StereoRig.paper_default(dtype=torch.float32)
+    tracker = Tracker(replace_path(TrackConfig(), "compute.device", "cpu"), rig)
+    lf = tracker.likelihood
+    maps = _maps()
+    blobs = BlobObservation(torch.tensor([[0.0, -300.0, 2500.0], [-250.0, 100.0, 2400.0], [250.0, 100.0, 2400.0]]),
+                            torch.tensor([True, True, False]), torch.zeros(3, 2, 2), torch.zeros(3, 2))
+    q = _particles(tracker.model, 60, 3)
+    depth = torch.tensor([2550.0] * 20 + [0.0] * 20 + [2300.0] * 20)
+    sigma = torch.tensor([45.0] * 20 + [math.inf] * 20 + [38.0] * 20)
+    rows = lf.make(maps, blobs, chunked=False, torso=TorsoRows(depth, sigma))(q)
+    without = lf.make(maps, blobs, chunked=False)(q)
+    assert torch.equal(rows[20:40], without[20:40])
+    z = _torso_points_slow(tracker.model, q, torso_band_height_mm(tracker.model.subject, 250.0))[:, 2]
+    r = (z - depth.double()) / sigma.double()
+    c = tracker.config.cues.torso_outlier_nats
+    expected = torch.log((torch.exp(-0.5 * r * r) + math.exp(-c)) / (1 + math.exp(-c)))
+    keep = torch.cat((torch.arange(20), torch.arange(40, 60)))
+    torch.testing.assert_close((rows - without).double()[keep], expected[keep], rtol=1e-4, atol=2e-3)

@@ -311,8 +311,8 @@ class ComputeConfig:
     (0 = all at once)."""
     compile: bool = False
     """``torch.compile`` the fast path's FK and edge points (``dynamic=False``): a compile of
-    ~16 s on first use for each particle chunk shape, then a faster filter step. Needs a C++
-    compiler; without one the tracker warns and runs eagerly."""
+    ~16 s on first use for each particle chunk shape and edge level (``fast.yaml`` keeps one
+    level), then a faster filter step. Needs a C++ compiler, else the tracker warns, runs eagerly."""
     read_ahead_frames: int = 8
     """A sequence folder's frames are read and decoded this many frames ahead on a background
     thread, while the tracker works on earlier ones (0: read on the tracking thread)."""

@@ -238,9 +238,9 @@ class LikelihoodFactory:
         depth ``torso`` (``cues.torso_depth``; ``TorsoRows`` for rows of particles tied to rows of
         measurements; None: no torso depth term) and the frame's facing
         evidence in [-1, 1] (``cues.facing_weight``; a float, or ``[N]`` for rows of particles tied
-        to rows of evidence; None or 0: no facing term). The fast path's edge points are those of
+        to rows of evidence; None or 0: no facing term). Both paths read the edge points of
         ``depth_mm``'s level (``tracking.edge_levels``: the depth of the nearest key point of the
-        last estimate; None: the densest)."""
+        last estimate; None, as the refinement passes: the densest)."""
         positions = blobs.positions_mm.to(self.device)
         present = blobs.present.to(self.device)
         if not self.facing_weight or facing is None or (not torch.is_tensor(facing) and not facing):
@@ -258,7 +258,7 @@ class LikelihoodFactory:
 
         def reference_fn(q: torch.Tensor) -> torch.Tensor:
             pose = self.model(q)
-            inputs = self.cue_inputs(q, self.sampler, maps, positions, present, torso, pose)
+            inputs = self.cue_inputs(q, self.edge_levels.sampler(level), maps, positions, present, torso, pose)
             log_l = self.likelihood(inputs) + self.log_prior(q)
             if (torch.is_tensor(either) or either) and "eq9" in self.likelihood.terms:  # as labelled -> either way
                 cfg = self.config.cues

@@ -63,14 +63,15 @@ class TrackState:
         """A fresh cloud ``q [N, D]`` with uniform weights."""
         self.q, self.log_w = q, None
         self.frames_since_init = 0
+        self.last_nearest_mm = None  # a lost track's depth says nothing about the new start
 
     def searching(self, config: TrackConfig) -> bool:
         """Whether this frame belongs to the start-up search (``tracker.init_frames``)."""
         return self.frames_since_init < config.tracker.init_frames
 
     def edge_depth_mm(self, searching: bool) -> float | None:
-        """The depth that picks this frame's edge level: the last estimate's nearest key point,
-        None (the densest level) in the start-up search."""
+        """The depth that picks this frame's edge level: the last estimate's nearest key point
+        since the last (re-)start; None (the densest level) in the start-up search."""
         return None if searching else self.last_nearest_mm
 
     def conclude(self, config: TrackConfig, searching: bool, confidence: float, estimate: torch.Tensor,
