@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ["ConfigError", "choice", "is_finite_number", "non_negative", "positive", "dataclass_from_dict",
+__all__ = ["ConfigError", "boolean", "choice", "is_finite_number", "non_negative", "positive", "dataclass_from_dict",
            "dataclass_to_dict", "read_yaml"]
 
 
@@ -57,6 +57,11 @@ def read_yaml(path, error: type[Exception] = ConfigError, what: str = "config"):
 def choice(key: str, value, allowed) -> None:
     if value not in allowed:
         raise ConfigError(f"'{key}' must be one of {', '.join(map(str, allowed))}, got {value!r}")
+
+
+def boolean(key: str, value) -> None:
+    if not isinstance(value, bool):
+        raise ConfigError(f"'{key}' must be true or false, got {value!r}")
 
 
 def is_finite_number(value) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchmocap.schema import choice, positive
+from torchmocap.schema import boolean, choice, positive
 
 __all__ = ["BodyConfig"]
 
@@ -32,5 +32,4 @@ class BodyConfig:
         choice("body.fk", self.fk, ("fused", "pk"))
         positive("body.edge_spacing_px", self.edge_spacing_px)
         positive("body.min_distance_mm", self.min_distance_mm)
-        if not isinstance(self.adaptive_edge_spacing, bool):
-            raise ValueError(f"'body.adaptive_edge_spacing' must be true or false, got {self.adaptive_edge_spacing!r}")
+        boolean("body.adaptive_edge_spacing", self.adaptive_edge_spacing)

@@ -174,12 +174,12 @@ class BatchTracker:
         present = torch.stack([b.present for b in blobs]).to(self.device)  # [G, 3]
         fns: dict[int, object] = {}
         depths = [self.trackers[s].state.edge_depth_mm(searching) for s in rows]  # the nearest row's edge level
+        depth = None if any(d is None for d in depths) else min(depths)
         torso = None  # [G] each row's measured torso depth and sigma (cues.torso_depth; sigma inf: none)
         if lead.likelihood.use_torso and torsos is not None and any(t is not None for t in torsos):
             torso = (torch.tensor([0.0 if t is None else t.depth_mm for t in torsos], device=self.device),
                      torch.tensor([math.inf if t is None else lead.likelihood.torso_sigma_mm(t) for t in torsos],
                                   device=self.device))
-        depth = None if any(d is None for d in depths) else min(depths)
         facing = None  # [G] each row's facing evidence (cues.facing_weight, tracking.facing_evidence)
         if lead.config.cues.facing_weight:
             evidence = [self.trackers[s].facing(ImageMaps(maps.gradient[g], maps.shirt[g], maps.skin[g]), blobs[g])
