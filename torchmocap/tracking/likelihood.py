@@ -207,7 +207,7 @@ class LikelihoodFactory:
         return torch.where(either, log_p_distance_either_hands(*args), log_p_distance_missing(*args))
 
     def cue_inputs(self, q: torch.Tensor, sampler, maps, positions: torch.Tensor, present: torch.Tensor,
-                   torso: ShirtDepth | None = None, pose=None) -> CueInputs:
+                   torso: ShirtDepth | TorsoRows | None = None, pose=None) -> CueInputs:
         """What the cues need for particles ``q [N, D]``: ``sampler``'s edge points (and region
         samples when Eq. 3 is used), the model's face and hand points, and the frame's maps and
         blobs (``positions [3, 3]`` mm, ``present [3]``), and with the torso depth cue on and a
@@ -229,7 +229,7 @@ class LikelihoodFactory:
             torso_depth_mm=self.torso_depth_from_links(pose.link_poses) if with_torso else None,
             torso_measured_mm=measured, torso_sigma_mm=sigma)
 
-    def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | None = None,
+    def make(self, maps, blobs: BlobObservation, chunked: bool = True, torso: ShirtDepth | TorsoRows | None = None,
              facing: float | None = None, depth_mm: float | None = None):
         """The frame's ``q [N, D] -> log p(z|q) [N]``, closing over its maps and blobs
         (``chunked``: ``compute.chunk_particles`` at a time on the reference path,
@@ -288,7 +288,7 @@ class LikelihoodFactory:
         return 0 if budget == 0 else max(1, budget // (len(self.rig.cameras) * points))
 
     def fast_stages(self, gradient: torch.Tensor, positions: torch.Tensor, present: torch.Tensor,
-                    torso: ShirtDepth | None = None, facing: float | None = None, either=None, skin=None,
+                    torso: ShirtDepth | TorsoRows | None = None, facing: float | None = None, either=None, skin=None,
                     level: int = 0):
         """``make``'s fast path for Eq. 2 / Eq. 6 and Eq. 9 (``FAST_PATH_TERMS``) and the torso
         depth cue, one chunk ``q [n, D]`` at a time, in its three stages (``scripts/benchmark.py``

@@ -38,7 +38,7 @@ class TrackState:
         last_estimate: ``[D]`` the last frame's estimate (CPU), None before the first.
         last_blobs: the last frame's blobs.
         last_nearest_mm: the depth (mm, left camera) of the last estimate's nearest key point, None
-            before the first (the fast path's edge level, ``tracking.edge_levels``).
+            before the first and after a (re-)start (the likelihood's edge level, ``tracking.edge_levels``).
     """
 
     q: torch.Tensor | None = None
@@ -78,7 +78,8 @@ class TrackState:
                  blobs: BlobObservation, keypoints_mm: torch.Tensor | None = None) -> str:
         """The loss monitor, after a frame's filter step: counts the frame, re-initialises on the
         next frame after ``tracker.lost_frames`` frames in a row below ``tracker.lost_confidence``,
-        and keeps the estimate, blobs and the nearest depth of ``keypoints_mm [K, 3]``. Returns the frame's state (``STATES``): ``tracking``
+        and keeps the estimate, blobs and the nearest depth of ``keypoints_mm [K, 3]``. Returns
+        the frame's state (``STATES``): ``tracking``
         when the confidence reaches ``tracker.tracking_confidence``, else ``searching`` in the
         start-up phase and ``lost`` after it."""
         t = config.tracker
