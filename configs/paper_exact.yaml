@@ -140,6 +140,7 @@ blob_search:
   keep_out_radii: 2.5
   attached_to_shirt: false
   attached_radii: 2.5
+  body_candidates_first: false
 compute:
   device: auto
   chunk_particles: 500

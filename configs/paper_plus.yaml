@@ -4,7 +4,9 @@
 # - image and blobs: skin colour learned from the first frame (tracker.learn_colors), the skin
 #   mask opened (imaging.skin_opening_px), skin-coloured background learned over time
 #   (blob_search.skin_background), blobs kept only where they touch the shirt
-#   (blob_search.attached_to_shirt), searched near the estimate (blob_search.local_search),
+#   (blob_search.attached_to_shirt), the whole-image search taking the regions that touch the
+#   body before larger ones (blob_search.body_candidates_first), searched near the estimate
+#   (blob_search.local_search),
 #   triangulated from their row ends (blobs.row_edge_disparity), border blobs dropped
 #   (blobs.drop_border_blobs), a bare arm's skin region cut down to its hand (blobs.hands_at_arm_ends),
 #   the two hand blobs matched to the hands in whichever order fits each particle
@@ -151,6 +153,7 @@ blob_search:
   keep_out_radii: 2.5
   attached_to_shirt: true
   attached_radii: 2.5
+  body_candidates_first: true
 compute:
   device: auto
   chunk_particles: 500

@@ -129,6 +129,7 @@ blob_search:
   keep_out_radii: 2.5
   attached_to_shirt: true
   attached_radii: 2.5
+  body_candidates_first: true
 compute:
   device: auto
   chunk_particles: 500

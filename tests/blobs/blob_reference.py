@@ -115,11 +115,12 @@ def local_blobs(skin: torch.Tensor, rig, predicted_mm: torch.Tensor, radii_mm, a
     return BlobObservation(positions, present, centroids, areas)
 
 
-def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
-    """``blobs.find_blobs`` as it was: ``cv2.connectedComponentsWithStats``."""
+def find_blobs(mask, config: BlobConfig = BlobConfig(), first=None) -> Blobs:
+    """``blobs.find_blobs`` as it was: ``cv2.connectedComponentsWithStats``; ``first`` by a loop
+    over the regions."""
     m = _mask_to_uint8(mask)
-    _, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=config.connectivity,
-                                                              ltype=cv2.CV_32S)
+    _, labels, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=config.connectivity,
+                                                                   ltype=cv2.CV_32S)
     stats = torch.from_numpy(stats[1:].astype(np.float64))  # drop the background label 0
     cent = torch.from_numpy(np.ascontiguousarray(centroids[1:], dtype=np.float64))
     area = stats[:, cv2.CC_STAT_AREA]
@@ -131,7 +132,12 @@ def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
         x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
         keep &= (x > 0) & (y > 0) & (x + w < W) & (y + h < H)
     idx = torch.nonzero(keep).flatten()
-    idx = idx[torch.argsort(area[idx], descending=True, stable=True)][: config.max_candidates]
+    idx = idx[torch.argsort(area[idx], descending=True, stable=True)]
+    if first is not None and len(idx) > config.max_candidates:
+        inside = _mask_to_uint8(first) > 0
+        touched = [bool(inside[labels == int(k) + 1].any()) for k in idx]
+        idx = idx[[k for k, t in enumerate(touched) if t] + [k for k, t in enumerate(touched) if not t]]
+    idx = idx[: config.max_candidates]
     return Blobs(cent[idx], area[idx], stats[idx, :4])
 
 
@@ -173,12 +179,13 @@ def match_blobs(left: Blobs, right: Blobs, rig, config: BlobConfig = BlobConfig(
     return il, ir, X[il, ir]
 
 
-def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
+def matched_blobs(skin, rig, config: BlobConfig = BlobConfig(), first=None) -> MatchedBlobs:
     """``blobs.matched_blobs`` as it was."""
     if skin.shape[0] != 2:
         raise ValueError(f"matched_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
     rig = torch_rig(rig)
-    left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
+    pick = (None, None) if first is None else (first[0], first[1])
+    left, right = find_blobs(skin[0], config, pick[0]), find_blobs(skin[1], config, pick[1])
     il, ir, X = match_blobs(left, right, rig, config)
     return MatchedBlobs(X, torch.stack((left.centroids_px[il], right.centroids_px[ir]), dim=1),
                         torch.stack((left.areas_px[il], right.areas_px[ir]), dim=1))

@@ -24,7 +24,8 @@ def test_default_preset_equals_defaults():
         ("tracker", "root_proposal_fraction"): 0.0,
         ("tracker", "upright_sigma_rad"): 0.0, ("tracker", "learn_colors"): False,
         ("blob_search", "local_search"): False, ("blob_search", "skin_background"): False,
-        ("blob_search", "attached_to_shirt"): False, ("cues", "hand_matching"): "labelled",
+        ("blob_search", "attached_to_shirt"): False, ("blob_search", "body_candidates_first"): False,
+        ("cues", "hand_matching"): "labelled",
         ("cues", "torso_depth"): False}),
 ])
 def test_other_presets_differ_from_the_default_only_where_they_say(name, changes):

@@ -231,7 +231,7 @@ def test_fallback_blobs_skip_regions_the_local_search_took(monkeypatch):
 
     def fallback(centroids_px):
         matched = MatchedBlobs(decoy[None], centroids_px[None], torch.full((1, 2), 100.0, dtype=torch.float64))
-        monkeypatch.setattr(tracker_module, "matched_blobs", lambda skin, rig, config: matched)
+        monkeypatch.setattr(tracker_module, "matched_blobs", lambda skin, rig, config, first=None: matched)
         return tracker.blob_search._fallback_blobs(skin, predicted, local, tracker.last_estimate)
 
     # control: the decoy, 3D-far (> 150 mm) from the local left hand, is plausible for the right hand

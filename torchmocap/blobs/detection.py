@@ -65,18 +65,23 @@ def _mask_to_uint8(mask) -> np.ndarray:
     return np.ascontiguousarray((mask > 0.5) if mask.dtype != np.uint8 else (mask > 0), dtype=np.uint8)
 
 
-def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
+def find_blobs(mask, config: BlobConfig = BlobConfig(), first=None) -> Blobs:
     """Connected skin regions of one image, filtered by area and aspect ratio.
 
     Args:
         mask: ``[H, W]`` or ``[1, H, W]`` skin mask (float {0, 1}, bool or uint8; tensor or array).
         config: ``min_area_px``, ``max_area_px``, ``max_aspect``, ``connectivity``,
             ``max_candidates`` (the largest regions are kept), ``drop_border_blobs``.
+        first: optional ``[H, W]`` or ``[1, H, W]`` mask (like ``mask``): when more regions pass
+            the filters than ``max_candidates``, those with a pixel in it are taken first (e.g.
+            the regions that touch the body).
     Returns:
-        :class:`Blobs`, sorted by decreasing area, at most ``config.max_candidates`` of them.
+        :class:`Blobs`, sorted by decreasing area (with more than ``config.max_candidates``
+        regions and ``first``: those with a pixel in ``first`` first, each group by decreasing
+        area), at most ``config.max_candidates`` of them.
     """
     m = _mask_to_uint8(mask)
-    _, _, stats, centroids = component_stats(m, config.connectivity)
+    n, labels, stats, centroids = component_stats(m, config.connectivity)
     stats = torch.from_numpy(stats[1:].astype(np.float64))  # drop the background label 0
     cent = torch.from_numpy(np.ascontiguousarray(centroids[1:], dtype=np.float64))
     area = stats[:, cv2.CC_STAT_AREA]
@@ -88,7 +93,11 @@ def find_blobs(mask, config: BlobConfig = BlobConfig()) -> Blobs:
         x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
         keep &= (x > 0) & (y > 0) & (x + w < W) & (y + h < H)
     idx = torch.nonzero(keep).flatten()
-    idx = idx[torch.argsort(area[idx], descending=True, stable=True)][: config.max_candidates]
+    idx = idx[torch.argsort(area[idx], descending=True, stable=True)]
+    if first is not None and len(idx) > config.max_candidates:
+        touched = np.bincount(labels[_mask_to_uint8(first) > 0], minlength=n)[1:] > 0  # [n - 1]
+        idx = idx[torch.argsort(torch.from_numpy(~touched[idx.numpy()]).to(torch.uint8), stable=True)]
+    idx = idx[: config.max_candidates]
     return Blobs(cent[idx], area[idx], stats[idx, :4])
 
 
@@ -187,13 +196,15 @@ class MatchedBlobs:
                                (self.areas_px[k] * keep[:, None]).to(torch.float32))
 
 
-def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
+def matched_blobs(skin, rig, config: BlobConfig = BlobConfig(), first=None) -> MatchedBlobs:
     """Find the blobs of both skin masks ``[2, 1, H, W]``, match and triangulate them (``rig``: a
-    ``StereoRig`` or its ``HostRig``)."""
+    ``StereoRig`` or its ``HostRig``; ``first``: optional ``[2, 1, H, W]`` masks whose regions
+    are taken first, ``find_blobs``)."""
     if skin.shape[0] != 2:
         raise ValueError(f"matched_blobs: expected the 2 skin masks of a stereo pair, got {tuple(skin.shape)}")
     rig = rig if isinstance(rig, HostRig) else HostRig(rig)
-    left, right = find_blobs(skin[0], config), find_blobs(skin[1], config)
+    pick = (None, None) if first is None else (first[0], first[1])
+    left, right = find_blobs(skin[0], config, pick[0]), find_blobs(skin[1], config, pick[1])
     il, ir, X = match_blobs(left, right, rig, config)
     return MatchedBlobs(X, torch.stack((left.centroids_px[il], right.centroids_px[ir]), dim=1),
                         torch.stack((left.areas_px[il], right.areas_px[ir]), dim=1))
@@ -201,7 +212,7 @@ def matched_blobs(skin, rig, config: BlobConfig = BlobConfig()) -> MatchedBlobs:
 
 def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
                  previous: BlobObservation | None = None,
-                 predicted_mm: torch.Tensor | None = None) -> BlobObservation:
+                 predicted_mm: torch.Tensor | None = None, first=None) -> BlobObservation:
     """Find, match, triangulate and label the head and hand blobs of a stereo frame.
 
     Args:
@@ -213,10 +224,12 @@ def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
             predictions when ``predicted_mm`` is not given.
         predicted_mm: optional ``[3, 3]`` predicted head / left hand / right hand (mm, left
             camera frame), e.g. from the tracker's estimate; takes precedence over ``previous``.
+        first: optional ``[2, 1, H, W]`` masks whose skin regions enter the matching first
+            (``find_blobs``).
     Returns:
         :class:`BlobObservation` (CPU tensors).
     """
-    blobs = matched_blobs(skin, rig, config)
+    blobs = matched_blobs(skin, rig, config, first)
     pred, valid = None, None
     if predicted_mm is not None:
         pred = torch.as_tensor(predicted_mm).detach().cpu().to(torch.float64)
@@ -229,7 +242,8 @@ def detect_blobs(skin, rig, config: BlobConfig = BlobConfig(),
 class BlobDetector:
     """``BlobDetector(config, rig)(skin, previous=None, predicted_mm=None) -> BlobObservation``.
 
-    A thin stateful wrapper of :func:`detect_blobs` that keeps the rig's :class:`HostRig`.
+    A thin stateful wrapper of :func:`detect_blobs` (``first`` as there) that keeps the rig's
+    :class:`HostRig`.
     Args:
         config: :class:`BlobConfig`.
         rig: :class:`torchmocap.geometry.camera.StereoRig`.
@@ -240,5 +254,5 @@ class BlobDetector:
         self.rig = HostRig(rig)
 
     def __call__(self, skin, previous: BlobObservation | None = None,
-                 predicted_mm: torch.Tensor | None = None) -> BlobObservation:
-        return detect_blobs(skin, self.rig, self.config, previous, predicted_mm)
+                 predicted_mm: torch.Tensor | None = None, first=None) -> BlobObservation:
+        return detect_blobs(skin, self.rig, self.config, previous, predicted_mm, first)

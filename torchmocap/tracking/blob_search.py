@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import torch
 
@@ -82,14 +83,27 @@ class BlobSearch:
                                                b.arm_shirt_gap_px, b.min_area_px, b.arm_min_torso_lengths)
             maps = replace(maps, skin=hands)
             body = torch.maximum(maps.shirt, bare_arms)
-        blobs = self.search(maps, shirt, last_estimate, last_blobs, settled)
+        first = self.near_body(body) if self.settings.attached_to_shirt and self.settings.body_candidates_first \
+            else None
+        blobs = self.search(maps, shirt, last_estimate, last_blobs, settled, first)
         if self.settings.attached_to_shirt:
             blobs = attached_to_shirt(blobs, body, self.radii_mm, self.focal_px,
                                       factor=self.settings.attached_radii)
         return blobs
 
-    def search(self, maps, shirt, last_estimate, last_blobs, settled: bool) -> BlobObservation:
-        """The frame's face and hand blob candidates (see the module docstring)."""
+    def near_body(self, body: torch.Tensor) -> np.ndarray:
+        """``[C, H, W]`` bool: the pixels within ``blobs.arm_shirt_gap_px`` (in both axes) of the
+        body masks ``body [C, 1, H, W]`` (``blob_search.body_candidates_first``)."""
+        side = 2 * self.config.blobs.arm_shirt_gap_px + 1
+        kernel = np.ones((side, side), dtype=np.uint8)
+        masks = (body[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
+        return np.stack([cv2.dilate(m, kernel) > 0 for m in masks])
+
+    def search(self, maps, shirt, last_estimate, last_blobs, settled: bool,
+               first: np.ndarray | None = None) -> BlobObservation:
+        """The frame's face and hand blob candidates (see the module docstring); ``first``
+        (``[C, H, W]``, ``near_body``): the whole-image search takes the skin regions there
+        first."""
         st = self.settings
         skin = maps.skin.cpu()
         predicted = self.predicted_points(last_estimate)
@@ -100,8 +114,8 @@ class BlobSearch:
             local = self._local_blobs(skin, predicted, area_factor=st.area_factor)
             if bool(local.present.all()):
                 return local
-            return merge_blobs(local, self._fallback_blobs(skin, predicted, local, last_estimate))
-        blobs = self.detector(skin, last_blobs, None)
+            return merge_blobs(local, self._fallback_blobs(skin, predicted, local, last_estimate, first))
+        blobs = self.detector(skin, last_blobs, None, first)
         if st.local_search and shirt is not None:  # the face just above the shirt's top
             s = self.model.subject
             face = self.model.spec.blob_points[0].offset(s)  # head frame: x forward, z up
@@ -151,7 +165,7 @@ class BlobSearch:
         return torch.from_numpy(out)
 
     def _fallback_blobs(self, skin: torch.Tensor, predicted: torch.Tensor, local: BlobObservation,
-                        last_estimate: torch.Tensor) -> BlobObservation:
+                        last_estimate: torch.Tensor, first: np.ndarray | None = None) -> BlobObservation:
         """The rows the local search missed, from every blob matched over the whole image.
 
         A missing row may take a matched blob (``blobs.assign_nearest``: the most rows, then the
@@ -163,7 +177,7 @@ class BlobSearch:
         near one the local search has found (``taken_distance_mm``, ``taken_pixels_px``).
         """
         st, s = self.settings, self.model.subject
-        blobs = matched_blobs(skin, self.detector.rig, self.config.blobs)
+        blobs = matched_blobs(skin, self.detector.rig, self.config.blobs, first)
         if len(blobs) == 0:
             return BlobObservation.missing()
         X = blobs.positions_mm.to(torch.float32)
