@@ -83,27 +83,28 @@ class BlobSearch:
                                                b.arm_shirt_gap_px, b.min_area_px, b.arm_min_torso_lengths)
             maps = replace(maps, skin=hands)
             body = torch.maximum(maps.shirt, bare_arms)
-        first = self.near_body(body) if self.settings.attached_to_shirt and self.settings.body_candidates_first \
-            else None
-        blobs = self.search(maps, shirt, last_estimate, last_blobs, settled, first)
+        first_near = body if self.settings.attached_to_shirt and self.settings.body_candidates_first else None
+        blobs = self.search(maps, shirt, last_estimate, last_blobs, settled, first_near)
         if self.settings.attached_to_shirt:
             blobs = attached_to_shirt(blobs, body, self.radii_mm, self.focal_px,
                                       factor=self.settings.attached_radii)
         return blobs
 
-    def near_body(self, body: torch.Tensor) -> np.ndarray:
+    def near_body(self, body: torch.Tensor | None) -> np.ndarray | None:
         """``[C, H, W]`` bool: the pixels within ``blobs.arm_shirt_gap_px`` (in both axes) of the
-        body masks ``body [C, 1, H, W]`` (``blob_search.body_candidates_first``)."""
+        body masks ``body [C, 1, H, W]`` (``blob_search.body_candidates_first``); None for None."""
+        if body is None:
+            return None
         side = 2 * self.config.blobs.arm_shirt_gap_px + 1
         kernel = np.ones((side, side), dtype=np.uint8)
         masks = (body[:, 0].detach().cpu().numpy() > 0.5).astype(np.uint8)
         return np.stack([cv2.dilate(m, kernel) > 0 for m in masks])
 
     def search(self, maps, shirt, last_estimate, last_blobs, settled: bool,
-               first: np.ndarray | None = None) -> BlobObservation:
-        """The frame's face and hand blob candidates (see the module docstring); ``first``
-        (``[C, H, W]``, ``near_body``): the whole-image search takes the skin regions there
-        first."""
+               first_near: torch.Tensor | None = None) -> BlobObservation:
+        """The frame's face and hand blob candidates (see the module docstring); ``first_near``
+        (``[C, 1, H, W]`` body masks): the whole-image search takes the skin regions near them
+        first (``near_body``, computed only when that search runs)."""
         st = self.settings
         skin = maps.skin.cpu()
         predicted = self.predicted_points(last_estimate)
@@ -114,8 +115,9 @@ class BlobSearch:
             local = self._local_blobs(skin, predicted, area_factor=st.area_factor)
             if bool(local.present.all()):
                 return local
+            first = self.near_body(first_near)
             return merge_blobs(local, self._fallback_blobs(skin, predicted, local, last_estimate, first))
-        blobs = self.detector(skin, last_blobs, None, first)
+        blobs = self.detector(skin, last_blobs, None, self.near_body(first_near))
         if st.local_search and shirt is not None:  # the face just above the shirt's top
             s = self.model.subject
             face = self.model.spec.blob_points[0].offset(s)  # head frame: x forward, z up
